@@ -1,0 +1,1 @@
+"""The UR5e + Robotiq 2F-85: Menagerie resolution, model assembly, IK, execution."""
