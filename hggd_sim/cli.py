@@ -1,0 +1,127 @@
+"""The ``hggd-sim`` command line: parse, build configs, call the library."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from hggd_sim.errors import HggdSimError
+
+
+def _setup_env() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+
+def cmd_scene(args: argparse.Namespace) -> int:
+    from hggd_sim.scene.snapshot import write_scene_snapshot
+    from hggd_sim.task import load_task
+
+    task = load_task(args.task)
+    if args.objects:
+        task = task.with_objects(args.objects)
+    t0 = time.perf_counter()
+    paths = write_scene_snapshot(task, args.seed, Path(args.out), record=args.record)
+    scene = json.loads(paths["scene"].read_text())
+    active = [o["name"] for o in scene["objects"] if o["active"]]
+    print(f"{task.name} seed {args.seed}: {len(active)} objects ({', '.join(active)})")
+    for key, path in paths.items():
+        print(f"  {key:13s} {path}")
+    print(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_assets_build(args: argparse.Namespace) -> int:
+    from hggd_sim.objects.decompose import DecompositionParams, build_cache
+    from hggd_sim.objects.sets import resolve_objects
+
+    sources = resolve_objects(args.set)
+    cache = Path(args.cache) if args.cache else None
+    report = build_cache(sources, DecompositionParams(), cache, workers=args.workers)
+    print(f"{args.set}: {len(report.built)} decomposed, {len(report.cached)} already cached, "
+          f"{len(report.failed)} failed")  # fmt: skip
+    for name, why in report.failed.items():
+        print(f"  skipped {name}: {why}")
+    return 0
+
+
+def cmd_objects(args: argparse.Namespace) -> int:
+    from hggd_sim.objects.sets import resolve_objects
+    from hggd_sim.objects.ycb import EXCLUDED
+
+    if args.excluded:
+        for name, why in EXCLUDED.items():
+            print(f"{name:28s} {why}")
+        return 0
+    sources = resolve_objects(args.set)
+    for s in sources:
+        print(f"{s.set_name:12s} {s.name}")
+    print(f"{len(sources)} objects")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    args.task, args.objects, args.record = "pile", None, True
+    return cmd_scene(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hggd-sim", description=__doc__)
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("demo", help="build a seeded pile scene and save what the camera sees")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="demo_out")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser(
+        "scene", help="build one scene and write rgb.png, depth.npy, camera.json, scene.json"
+    )
+    p.add_argument("--task", default="pile", help="task name (tasks/*.toml) or a .toml path")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument(
+        "--objects", help="override the task's object set, e.g. ycb-test or mesh-dir:PATH"
+    )
+    p.add_argument("--record", action="store_true", help="also write a rerun recording scene.rrd")
+    p.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("assets", help="object assets")
+    asub = p.add_subparsers(dest="assets_command", required=True)
+    b = asub.add_parser("build", help="convex-decompose an object set into the cache (CoACD)")
+    b.add_argument(
+        "--set", default="ycb", help="object-set spec, e.g. ycb, procedural, mesh-dir:PATH"
+    )
+    b.add_argument("--cache", help="cache folder (default: $HGGD_SIM_CACHE or ~/.cache/hggd_sim)")
+    b.add_argument("--workers", type=int, default=2)
+    b.set_defaults(func=cmd_assets_build)
+
+    p = sub.add_parser("objects", help="list the objects of a set")
+    p.add_argument("--set", default="ycb")
+    p.add_argument("--excluded", action="store_true", help="list the excluded YCB objects and why")
+    p.set_defaults(func=cmd_objects)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    _setup_env()
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args.func(args) or 0)
+    except HggdSimError as exc:
+        print(f"hggd-sim: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

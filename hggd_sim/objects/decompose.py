@@ -1,0 +1,190 @@
+"""Convex decomposition with CoACD, cached on disk by (mesh content hash, parameters).
+
+Cache entries are ``<root>/<hash[:16]>-<params_key>.npz`` holding the hull vertices
+(``hull_00``, ``hull_01``, ...: (V_k, 3) float32, object frame, metres). Lookups read the
+user cache first and then the decompositions committed under ``assets/``; writes go to
+the user cache (or an explicit root). Because the key covers the content and every
+parameter, a stale entry is never used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import multiprocessing
+import os
+import tempfile
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hggd_sim.errors import HggdSimError, MeshError
+from hggd_sim.objects.prepare import PreparedMesh, prepare_source
+from hggd_sim.objects.source import ObjectSource
+from hggd_sim.paths import BUNDLED_DECOMPOSITIONS, cache_root
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DecompositionParams:
+    """CoACD settings (see the CoACD paper and ``coacd.run_coacd``).
+
+    The defaults trade a little concavity (threshold 0.08) and a short tree search for
+    speed, and decimate each hull to at most 32 vertices, which keeps contacts fast.
+    """
+
+    threshold: float = 0.08
+    max_convex_hull: int = 16
+    mcts_iterations: int = 60
+    preprocess_resolution: int = 50
+    decimate: bool = True
+    max_ch_vertex: int = 32
+    seed: int = 0
+
+    def key(self) -> str:
+        blob = json.dumps(asdict(self), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:10]
+
+
+def _entry_name(mesh: PreparedMesh, params: DecompositionParams) -> str:
+    return f"{mesh.content_hash[:16]}-{params.key()}.npz"
+
+
+def _read(path: Path) -> list[np.ndarray] | None:
+    try:
+        with np.load(path) as data:
+            hulls = [
+                data[k].astype(np.float64) for k in sorted(data.files) if k.startswith("hull_")
+            ]
+    except Exception as exc:  # a truncated or foreign file is a cache miss, never a crash
+        log.warning("ignoring unreadable cache entry %s (%s)", path, exc)
+        return None
+    return hulls or None
+
+
+def lookup(
+    mesh: PreparedMesh, params: DecompositionParams, roots: Sequence[Path] | None = None
+) -> list[np.ndarray] | None:
+    """Cached hulls for ``mesh``, or None."""
+    name = _entry_name(mesh, params)
+    for root in (
+        roots if roots is not None else (cache_root() / "decompositions", BUNDLED_DECOMPOSITIONS)
+    ):
+        path = Path(root) / name
+        if path.is_file():
+            hulls = _read(path)
+            if hulls is not None:
+                return hulls
+    return None
+
+
+def run_coacd(mesh: PreparedMesh, params: DecompositionParams) -> list[np.ndarray]:
+    """Decompose with CoACD (slow: seconds to a minute per object). Returns hull vertices."""
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(mesh.vertices, mesh.faces),
+        threshold=params.threshold,
+        max_convex_hull=params.max_convex_hull,
+        mcts_iterations=params.mcts_iterations,
+        preprocess_resolution=params.preprocess_resolution,
+        decimate=params.decimate,
+        max_ch_vertex=params.max_ch_vertex,
+        seed=params.seed,
+    )
+    hulls = [np.asarray(v, dtype=np.float64) for v, _ in parts if len(v) >= 4]
+    if not hulls:
+        raise MeshError(mesh.name, "CoACD returned no convex part")
+    return hulls
+
+
+def store(
+    mesh: PreparedMesh, params: DecompositionParams, hulls: list[np.ndarray], root: Path
+) -> Path:
+    """Write an entry atomically (temporary file, then rename)."""
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / _entry_name(mesh, params)
+    fd, tmp = tempfile.mkstemp(dir=root, suffix=".tmp.npz")
+    os.close(fd)
+    np.savez_compressed(tmp, **{f"hull_{k:02d}": h.astype(np.float32) for k, h in enumerate(hulls)})
+    os.replace(tmp, path)
+    return path
+
+
+def decompose(
+    mesh: PreparedMesh, params: DecompositionParams, cache_dir: Path | None = None
+) -> list[np.ndarray]:
+    """Hulls from the cache, or from CoACD (then stored in ``cache_dir`` or the user cache)."""
+    root = Path(cache_dir) if cache_dir is not None else cache_root() / "decompositions"
+    roots = [root] if cache_dir is not None else None
+    hulls = lookup(mesh, params, roots)
+    if hulls is None:
+        hulls = run_coacd(mesh, params)
+        store(mesh, params, hulls, root)
+        hulls = _read(root / _entry_name(mesh, params)) or hulls
+    return hulls
+
+
+def _build_one(
+    source: ObjectSource, params: DecompositionParams, root: Path
+) -> tuple[str, int, bool]:
+    mesh = prepare_source(source)
+    cached = lookup(mesh, params, [root, BUNDLED_DECOMPOSITIONS])
+    if cached is not None:
+        return source.name, len(cached), False
+    hulls = run_coacd(mesh, params)
+    store(mesh, params, hulls, root)
+    return source.name, len(hulls), True
+
+
+@dataclass(frozen=True)
+class BuildReport:
+    built: list[str]
+    cached: list[str]
+    failed: dict[str, str]
+
+
+def build_cache(
+    sources: Sequence[ObjectSource],
+    params: DecompositionParams,
+    cache_dir: Path | None = None,
+    workers: int = 2,
+    progress: bool = True,
+) -> BuildReport:
+    """Decompose every source not yet cached, in parallel, with a progress bar.
+
+    A bad mesh is reported in ``failed`` with its error and never stops the batch.
+    """
+    from tqdm import tqdm
+
+    root = Path(cache_dir) if cache_dir is not None else cache_root() / "decompositions"
+    built, cached, failed = [], [], {}
+    bar = tqdm(total=len(sources), desc="decomposing", unit="obj", disable=not progress)
+
+    def record(source: ObjectSource, outcome) -> None:
+        try:
+            _, _, fresh = outcome()
+            (built if fresh else cached).append(source.name)
+        except HggdSimError as exc:
+            failed[source.name] = str(exc)
+            log.warning("skipping %s: %s", source.label, exc)
+        bar.update(1)
+
+    if workers <= 1:
+        for s in sources:
+            record(s, lambda s=s: _build_one(s, params, root))
+    else:
+        # CoACD's OpenMP threads do not survive a fork: start workers fresh.
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {pool.submit(_build_one, s, params, root): s for s in sources}
+            for future in as_completed(futures):
+                record(futures[future], future.result)
+    bar.close()
+    return BuildReport(sorted(built), sorted(cached), dict(sorted(failed.items())))

@@ -1,0 +1,139 @@
+"""Seeded procedural objects at graspable sizes, for training diversity.
+
+Kinds: box, cylinder, sphere, capsule, superquadric, mug (a cup with a handle), bowl and
+blob (the convex hull of random points). Every shape has a side between 25 and 75 mm, so it
+fits the 2F-85's 85 mm opening, and is at most 180 mm long. Shape ``i`` of seed ``s`` is
+generated from ``SeedSequence([s, i])`` alone, so a set is stable however many are asked.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import numpy as np
+import trimesh
+
+from hggd_sim.objects.source import ObjectSource
+
+KINDS = ("box", "cylinder", "sphere", "capsule", "superquadric", "mug", "bowl", "blob")
+DEFAULT_COUNT = 40
+
+
+def _box(rng: np.random.Generator) -> trimesh.Trimesh:
+    size = [rng.uniform(0.025, 0.075), rng.uniform(0.03, 0.10), rng.uniform(0.04, 0.16)]
+    return trimesh.creation.box(extents=rng.permutation(size))
+
+
+def _cylinder(rng: np.random.Generator) -> trimesh.Trimesh:
+    return trimesh.creation.cylinder(
+        radius=rng.uniform(0.0125, 0.0375), height=rng.uniform(0.04, 0.16), sections=32
+    )
+
+
+def _sphere(rng: np.random.Generator) -> trimesh.Trimesh:
+    return trimesh.creation.icosphere(subdivisions=3, radius=rng.uniform(0.025, 0.0375))
+
+
+def _capsule(rng: np.random.Generator) -> trimesh.Trimesh:
+    return trimesh.creation.capsule(
+        height=rng.uniform(0.03, 0.11), radius=rng.uniform(0.0125, 0.035), count=[24, 12]
+    )
+
+
+def _superquadric(rng: np.random.Generator) -> trimesh.Trimesh:
+    """A convex superquadric (both exponents at most 1.6) mapped onto a UV sphere."""
+    a, b, c = rng.uniform(0.0125, 0.0375), rng.uniform(0.015, 0.05), rng.uniform(0.02, 0.08)
+    e1, e2 = rng.uniform(0.3, 1.6, size=2)
+    sphere = trimesh.creation.uv_sphere(radius=1.0, count=[24, 24])
+    d = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True)
+    xy = (np.abs(d[:, 0] / a) ** (2 / e2) + np.abs(d[:, 1] / b) ** (2 / e2)) ** (e2 / e1)
+    r = (xy + np.abs(d[:, 2] / c) ** (2 / e1)) ** (-e1 / 2)
+    return trimesh.Trimesh(d * r[:, None], sphere.faces, process=True)
+
+
+def _revolve(profile: np.ndarray) -> trimesh.Trimesh:
+    """A watertight solid of revolution about z from a closed (r, z) profile that starts and
+    ends on the axis."""
+    return trimesh.creation.revolve(profile, sections=40)
+
+
+def _mug(rng: np.random.Generator) -> trimesh.Trimesh:
+    radius, height = rng.uniform(0.028, 0.037), rng.uniform(0.07, 0.11)
+    wall, base = rng.uniform(0.004, 0.007), 0.008
+    profile = np.array(
+        [
+            [0, 0],
+            [radius, 0],
+            [radius, height],
+            [radius - wall, height],
+            [radius - wall, base],
+            [0, base],
+        ]
+    )
+    cup = _revolve(profile)
+    handle_r = rng.uniform(0.02, 0.03)
+    handle = trimesh.creation.torus(major_radius=handle_r, minor_radius=0.006)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    handle.apply_translation([radius, 0, height / 2])
+    return trimesh.boolean.union([cup, handle], engine="manifold")
+
+
+def _bowl(rng: np.random.Generator) -> trimesh.Trimesh:
+    """A spherical-cap shell, shallow enough that its rim is a graspable wall."""
+    outer, wall = rng.uniform(0.045, 0.07), rng.uniform(0.005, 0.008)
+    depth = rng.uniform(0.035, 0.05)
+    ang = np.linspace(np.arccos((outer - depth) / outer), 0.0, 12)
+    out = np.stack([outer * np.sin(ang), outer - outer * np.cos(ang)], 1)[::-1]
+    inner = outer - wall
+    ang_in = np.linspace(0.0, np.arccos(np.clip((outer - depth) / inner, -1, 1)), 12)
+    inn = np.stack([inner * np.sin(ang_in), outer - inner * np.cos(ang_in)], 1)
+    z_top = out[-1, 1]
+    inn = inn[inn[:, 1] <= z_top]
+    profile = np.vstack([[0, 0], out[1:], [inn[-1, 0], z_top], inn[::-1][:-1], [0, inn[0, 1]]])
+    return _revolve(profile)
+
+
+def _blob(rng: np.random.Generator) -> trimesh.Trimesh:
+    axes = np.array([rng.uniform(0.0125, 0.035), rng.uniform(0.02, 0.05), rng.uniform(0.025, 0.07)])
+    d = rng.normal(size=(int(rng.integers(12, 40)), 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    points = d * axes * rng.uniform(0.8, 1.0, size=(len(d), 1))
+    return trimesh.convex.convex_hull(points)
+
+
+_MAKERS = {
+    "box": _box,
+    "cylinder": _cylinder,
+    "sphere": _sphere,
+    "capsule": _capsule,
+    "superquadric": _superquadric,
+    "mug": _mug,
+    "bowl": _bowl,
+    "blob": _blob,
+}
+
+
+def _generate(seed: int, index: int, kind: str) -> trimesh.Trimesh:
+    rng = np.random.default_rng(np.random.SeedSequence([seed, index, 1]))
+    return _MAKERS[kind](rng)
+
+
+def shape_kind(seed: int, index: int) -> str:
+    """Kinds cycle, in an order shuffled per block of len(KINDS) by the seed."""
+    block = np.random.default_rng(np.random.SeedSequence([seed, index // len(KINDS), 0]))
+    return KINDS[block.permutation(len(KINDS))[index % len(KINDS)]]
+
+
+def procedural_sources(count: int = DEFAULT_COUNT, seed: int = 0) -> list[ObjectSource]:
+    set_name = (
+        "procedural" if (count, seed) == (DEFAULT_COUNT, 0) else f"procedural:{count}?seed={seed}"
+    )
+    sources = []
+    for i in range(count):
+        kind = shape_kind(seed, i)
+        sources.append(
+            ObjectSource(
+                f"proc_{i:03d}_{kind}", set_name, generate=partial(_generate, seed, i, kind)
+            )
+        )
+    return sources

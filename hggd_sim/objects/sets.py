@@ -1,0 +1,104 @@
+"""Object-set specs: a string names one or more sets, which resolve to a sorted list of sources.
+
+Grammar (comma-separated, concatenated in the order given)::
+
+    ycb | ycb-train | ycb-test
+    procedural | procedural:N | procedural:N?seed=S
+    mesh-dir:PATH | mesh-dir:PATH?scale=X
+    shapenet:PATH | shapenet:PATH?seed=S
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from urllib.parse import parse_qs
+
+from hggd_sim.errors import ConfigError
+from hggd_sim.objects.mesh_dir import mesh_dir_sources
+from hggd_sim.objects.procedural import DEFAULT_COUNT, procedural_sources
+from hggd_sim.objects.shapenet import shapenet_sources
+from hggd_sim.objects.source import ObjectSource
+from hggd_sim.objects.ycb import ycb_sources
+
+#: The sets shipped with the project, whose decompositions are committed under assets/.
+DEFAULT_SETS = ("ycb", "procedural")
+NAMED = ("ycb", "ycb-train", "ycb-test", "procedural", "mesh-dir:PATH", "shapenet:PATH")
+
+
+def _split_query(text: str) -> tuple[str, dict[str, str]]:
+    base, _, query = text.partition("?")
+    params = {k: v[-1] for k, v in parse_qs(query, keep_blank_values=True).items()}
+    return base, params
+
+
+def _number(spec: str, params: dict[str, str], key: str, kind: type, default):
+    if key not in params:
+        return default
+    try:
+        return kind(params[key])
+    except ValueError as exc:
+        raise ConfigError(
+            "objects", key, f"'{params[key]}' in '{spec}' is not a {kind.__name__}"
+        ) from exc
+
+
+def resolve_one(spec: str) -> list[ObjectSource]:
+    spec = spec.strip()
+    base, params = _split_query(spec)
+    if base in ("ycb", "ycb-train", "ycb-test"):
+        return ycb_sources({"ycb": "all", "ycb-train": "train", "ycb-test": "test"}[base])
+    if base == "procedural" or base.startswith("procedural:"):
+        count_text = base.partition(":")[2] or str(DEFAULT_COUNT)
+        if not count_text.isdigit() or int(count_text) < 1:
+            raise ConfigError(
+                "objects",
+                "procedural count",
+                f"'{count_text}' in '{spec}' is not a positive integer",
+            )
+        seed = _number(spec, params, "seed", int, 0)
+        return procedural_sources(int(count_text), seed)
+    if base.startswith("mesh-dir:"):
+        scale = _number(spec, params, "scale", float, 1.0)
+        return mesh_dir_sources(Path(base.removeprefix("mesh-dir:")), scale, set_name=spec)
+    if base.startswith("shapenet:"):
+        seed = _number(spec, params, "seed", int, 0)
+        return shapenet_sources(Path(base.removeprefix("shapenet:")), seed, set_name=spec)
+    raise ConfigError(
+        "objects", "set", f"unknown object set '{spec}'; valid sets: {', '.join(NAMED)}"
+    )
+
+
+def resolve_objects(spec: str) -> list[ObjectSource]:
+    """All sources of a comma-separated set spec. Duplicate (set, name) pairs are an error."""
+    if not spec or not spec.strip():
+        raise ConfigError("objects", "set", "empty object set spec")
+    sources: list[ObjectSource] = []
+    for part in _split_specs(spec):
+        sources.extend(resolve_one(part))
+    seen = set()
+    for s in sources:
+        if (s.set_name, s.name) in seen:
+            raise ConfigError(
+                "objects", "set", f"'{s.set_name}/{s.name}' is listed twice in '{spec}'"
+            )
+        seen.add((s.set_name, s.name))
+    return sources
+
+
+def _split_specs(spec: str) -> list[str]:
+    """Split on commas, except inside a path (a part that does not start a known set)."""
+    parts: list[str] = []
+    for piece in spec.split(","):
+        starts = piece.strip().split(":")[0].split("?")[0]
+        if parts and starts not in (
+            "ycb",
+            "ycb-train",
+            "ycb-test",
+            "procedural",
+            "mesh-dir",
+            "shapenet",
+        ):
+            parts[-1] += "," + piece
+        else:
+            parts.append(piece)
+    return [p.strip() for p in parts if p.strip()]

@@ -1,0 +1,436 @@
+"""The run directory of ``hggd-sim run --out DIR``, its resume semantics and episode seeds.
+
+Layout:
+    config.json       the resolved task, policy and seed (:class:`RunConfig`);
+    attempts.jsonl    one :class:`AttemptRecord` per line, append-only;
+    episodes.jsonl    one :class:`EpisodeRecord` per line, append-only;
+    summary.json      the :class:`Summary` of the finished episodes, rewritten atomically;
+    recordings/       ``episode_XXXX.rrd`` when recording.
+
+Every row is flushed and fsynced when written. An episode is finished exactly when its row is
+in ``episodes.jsonl``. Opening a directory that already holds a run resumes it: the config
+must match, a truncated last line (a killed write) is dropped, attempt rows of unfinished
+episodes are dropped (both files are rewritten atomically when anything is dropped), and
+:meth:`RunStore.remaining` says which episodes are left to run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, TypeVar
+
+import numpy as np
+
+from hggd_sim.errors import ConfigError, HggdSimError
+from hggd_sim.protocol.metrics import Summary, check_consistent, summarize
+from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord, RecordError
+
+CONFIG_FILE = "config.json"
+ATTEMPTS_FILE = "attempts.jsonl"
+EPISODES_FILE = "episodes.jsonl"
+SUMMARY_FILE = "summary.json"
+RECORDINGS_DIR = "recordings"
+
+_TMP_SUFFIX = ".tmp"
+_R = TypeVar("_R", AttemptRecord, EpisodeRecord)
+
+
+def episode_seed(run_seed: int, index: int) -> int:
+    """The seed of episode ``index`` of a run: a 63-bit int from ``SeedSequence``.
+
+    ``SeedSequence(entropy=run_seed, spawn_key=(index,))`` is child ``index`` of
+    ``SeedSequence(run_seed).spawn(...)``. ``run_seed = 0`` is a seed like any other.
+    """
+    _check_seed("run_seed", run_seed)
+    _check_seed("index", index)
+    ss = np.random.SeedSequence(entropy=int(run_seed), spawn_key=(int(index),))
+    return int(ss.generate_state(1, dtype=np.uint64)[0]) >> 1
+
+
+def episode_rng(run_seed: int, index: int) -> np.random.Generator:
+    """The episode's generator, ``default_rng(episode_seed(run_seed, index))``.
+
+    Built from the int seed, so the ``episode_seed`` written in a record alone reproduces it.
+    """
+    return np.random.default_rng(episode_seed(run_seed, index))
+
+
+class RunDirectoryError(HggdSimError):
+    """A directory that cannot hold or resume a run; the message names it."""
+
+
+class RunConfigMismatch(ConfigError):
+    """Resuming into a run directory whose config.json differs; ``field`` names the first
+    differing field (dotted for nested settings)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The resolved configuration of a run, written to ``config.json``.
+
+    Attributes:
+        task: task name.
+        policy: policy (detector) name.
+        seed: run seed, a non-negative int (0 is a seed like any other).
+        task_settings: the resolved task settings, JSON-able (normalised through JSON).
+        policy_settings: the resolved policy settings, JSON-able.
+    Keep the number of episodes out of the settings so that a run can be extended.
+    """
+
+    task: str
+    policy: str
+    seed: int
+    task_settings: Mapping[str, Any] = field(default_factory=dict)
+    policy_settings: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("task", "policy"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise ConfigError("run config", name, "must be a non-empty string")
+        try:
+            _check_seed("seed", self.seed)
+        except ValueError as e:
+            raise ConfigError("run config", "seed", str(e)) from None
+        object.__setattr__(self, "seed", int(self.seed))
+        for name in ("task_settings", "policy_settings"):
+            try:
+                normalised = json.loads(json.dumps(getattr(self, name), allow_nan=False))
+            except (TypeError, ValueError) as e:
+                raise ConfigError("run config", name, f"must be JSON-able: {e}") from None
+            if not isinstance(normalised, dict):
+                raise ConfigError("run config", name, "must be a mapping")
+            object.__setattr__(self, name, normalised)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "task": self.task,
+            "policy": self.policy,
+            "seed": self.seed,
+            "task_settings": dict(self.task_settings),
+            "policy_settings": dict(self.policy_settings),
+        }
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any], source: str = "run config") -> RunConfig:
+        expected = {"task", "policy", "seed", "task_settings", "policy_settings"}
+        missing, unknown = sorted(expected - set(data)), sorted(set(data) - expected)
+        if missing:
+            raise ConfigError(source, missing[0], "missing")
+        if unknown:
+            raise ConfigError(source, unknown[0], "unknown field")
+        return RunConfig(**data)
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What opening a run directory found and repaired.
+
+    Attributes:
+        resumed: whether the directory already held a run.
+        finished: sorted indices of the episodes with a row in episodes.jsonl.
+        dropped_attempt_rows: attempt rows of unfinished episodes that were removed.
+        dropped_partial_lines: truncated or unreadable last lines removed (both files).
+    """
+
+    resumed: bool
+    finished: tuple[int, ...]
+    dropped_attempt_rows: int
+    dropped_partial_lines: int
+
+
+class RunStore:
+    """An open run directory. Use :meth:`open`; close it (or use ``with``) when done."""
+
+    def __init__(
+        self,
+        root: Path,
+        config: RunConfig,
+        attempts: list[AttemptRecord],
+        episodes: list[EpisodeRecord],
+        recovery: Recovery,
+    ) -> None:
+        self.root = root
+        self.config = config
+        self.recovery = recovery
+        self._attempts = attempts
+        self._episodes = episodes
+        self._finished = {e.episode for e in episodes}
+        self._rows_per_episode: dict[int, int] = {}
+        for a in attempts:
+            self._rows_per_episode[a.episode] = self._rows_per_episode.get(a.episode, 0) + 1
+        self._attempt_file: IO[bytes] | None = open(root / ATTEMPTS_FILE, "ab")
+        self._episode_file: IO[bytes] | None = open(root / EPISODES_FILE, "ab")
+
+    @staticmethod
+    def open(out_dir: str | os.PathLike[str], config: RunConfig) -> RunStore:
+        """Create a run directory, or resume the run already in it.
+
+        Raises:
+            RunConfigMismatch: config.json exists and differs from ``config``.
+            RunDirectoryError: the directory holds other files but no config.json.
+            RecordError: a row other than the last of a file is unreadable, or the finished
+                episodes' rows are inconsistent.
+        """
+        root = Path(out_dir)
+        config_path = root / CONFIG_FILE
+        if config_path.exists():
+            _check_same_config(config_path, config)
+            return _resume(root, config)
+        if root.exists():
+            if not root.is_dir():
+                raise RunDirectoryError(f"{root}: not a directory")
+            others = sorted(p.name for p in root.iterdir() if not p.name.endswith(_TMP_SUFFIX))
+            if others:
+                raise RunDirectoryError(
+                    f"{root}: holds {others} but no {CONFIG_FILE}; refusing to start a run there"
+                )
+        root.mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(config_path, json.dumps(config.to_dict(), indent=2) + "\n")
+        for name in (ATTEMPTS_FILE, EPISODES_FILE):
+            (root / name).touch()
+        return RunStore(root, config, [], [], Recovery(False, (), 0, 0))
+
+    @property
+    def attempts(self) -> tuple[AttemptRecord, ...]:
+        """Every attempt row in file order, those of episodes still running included."""
+        return tuple(self._attempts)
+
+    @property
+    def episodes(self) -> tuple[EpisodeRecord, ...]:
+        """Every episode row in file order."""
+        return tuple(self._episodes)
+
+    def is_finished(self, episode: int) -> bool:
+        return episode in self._finished
+
+    def remaining(self, num_episodes: int) -> list[int]:
+        """Sorted indices in ``range(num_episodes)`` without an episode row."""
+        return [i for i in range(num_episodes) if i not in self._finished]
+
+    def episode_seed(self, episode: int) -> int:
+        """The seed of one of this run's episodes."""
+        return episode_seed(self.config.seed, episode)
+
+    def append_attempt(self, record: AttemptRecord) -> None:
+        """Append one attempt row (flushed and fsynced).
+
+        The row must belong to an unfinished episode of this run, with the run's episode
+        seed, and attempt indices must run 0, 1, 2, ... within an episode.
+        """
+        self._check_episode_identity(record.episode, record.episode_seed)
+        expected = self._rows_per_episode.get(record.episode, 0)
+        if record.attempt != expected:
+            raise RecordError(
+                f"episode {record.episode}: attempt {record.attempt} appended, expected {expected}"
+            )
+        _append_line(self._open_file(self._attempt_file), record.to_json())
+        self._attempts.append(record)
+        self._rows_per_episode[record.episode] = expected + 1
+
+    def append_episode(self, record: EpisodeRecord) -> None:
+        """Append one episode row (flushed and fsynced); the episode is then finished."""
+        self._check_episode_identity(record.episode, record.episode_seed)
+        if (record.task, record.policy) != (self.config.task, self.config.policy):
+            raise RecordError(
+                f"episode {record.episode}: task/policy {record.task!r}/{record.policy!r} "
+                f"differ from the run's {self.config.task!r}/{self.config.policy!r}"
+            )
+        rows = self._rows_per_episode.get(record.episode, 0)
+        if record.attempts != rows:
+            raise RecordError(
+                f"episode {record.episode}: says {record.attempts} attempts, {rows} rows written"
+            )
+        _append_line(self._open_file(self._episode_file), record.to_json())
+        self._episodes.append(record)
+        self._finished.add(record.episode)
+
+    def summarize(self) -> Summary:
+        """The summary of the finished episodes."""
+        done = [a for a in self._attempts if a.episode in self._finished]
+        c = self.config
+        return summarize(done, self._episodes, task=c.task, policy=c.policy, seed=c.seed)
+
+    def write_summary(self) -> Summary:
+        """Rewrite summary.json atomically from the finished episodes; returns the summary."""
+        summary = self.summarize()
+        _atomic_write_text(self.root / SUMMARY_FILE, summary.to_json())
+        return summary
+
+    def recording_path(self, episode: int) -> Path:
+        """``recordings/episode_XXXX.rrd`` (the folder is created)."""
+        folder = self.root / RECORDINGS_DIR
+        folder.mkdir(exist_ok=True)
+        return folder / f"episode_{episode:04d}.rrd"
+
+    def close(self) -> None:
+        for f in (self._attempt_file, self._episode_file):
+            if f is not None:
+                f.close()
+        self._attempt_file = self._episode_file = None
+
+    def __enter__(self) -> RunStore:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _check_episode_identity(self, episode: int, seed: int) -> None:
+        if episode in self._finished:
+            raise RecordError(f"episode {episode} is already finished in {self.root}")
+        if seed != self.episode_seed(episode):
+            raise RecordError(
+                f"episode {episode}: episode_seed {seed} is not the run's "
+                f"{self.episode_seed(episode)} (use store.episode_seed)"
+            )
+
+    def _open_file(self, f: IO[bytes] | None) -> IO[bytes]:
+        if f is None:
+            raise RunDirectoryError(f"{self.root}: the run store is closed")
+        return f
+
+
+def _resume(root: Path, config: RunConfig) -> RunStore:
+    episodes, episode_lines, dropped_episode_lines = _read_jsonl(
+        root / EPISODES_FILE, EpisodeRecord.from_json
+    )
+    finished = {e.episode for e in episodes}
+    if len(finished) != len(episodes):
+        raise RecordError(f"{root / EPISODES_FILE}: an episode appears twice")
+    attempts, attempt_lines, dropped_attempt_lines = _read_jsonl(
+        root / ATTEMPTS_FILE, AttemptRecord.from_json
+    )
+    keep = [i for i, a in enumerate(attempts) if a.episode in finished]
+    kept_attempts = [attempts[i] for i in keep]
+    try:
+        check_consistent(kept_attempts, episodes)
+    except RecordError as e:
+        raise RecordError(f"{root}: {e}") from None
+    if dropped_episode_lines:
+        _atomic_write_bytes(root / EPISODES_FILE, b"".join(episode_lines))
+    if dropped_attempt_lines or len(keep) != len(attempts):
+        _atomic_write_bytes(root / ATTEMPTS_FILE, b"".join(attempt_lines[i] for i in keep))
+    recovery = Recovery(
+        resumed=True,
+        finished=tuple(sorted(finished)),
+        dropped_attempt_rows=len(attempts) - len(keep),
+        dropped_partial_lines=dropped_episode_lines + dropped_attempt_lines,
+    )
+    return RunStore(root, config, kept_attempts, episodes, recovery)
+
+
+def _read_jsonl(path: Path, parse: Callable[[str], _R]) -> tuple[list[_R], list[bytes], int]:
+    """Records, their raw lines (newline included) and the number of dropped last lines.
+
+    A last line without its newline is a killed write and is dropped, as is an unreadable
+    last line; an unreadable line elsewhere raises RecordError naming the file and line.
+    """
+    data = path.read_bytes() if path.exists() else b""
+    pieces = data.split(b"\n")
+    complete, partial = pieces[:-1], pieces[-1]
+    dropped = 1 if partial else 0
+    records: list[_R] = []
+    lines: list[bytes] = []
+    for number, raw in enumerate(complete, start=1):
+        try:
+            records.append(parse(raw.decode("utf-8")))
+        except (RecordError, UnicodeDecodeError, TypeError, ValueError) as e:
+            if number == len(complete) and not partial:
+                dropped += 1
+                break
+            raise RecordError(f"{path}:{number}: unreadable row: {e}") from None
+        lines.append(raw + b"\n")
+    return records, lines, dropped
+
+
+def _check_same_config(path: Path, config: RunConfig) -> None:
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise RunDirectoryError(f"{path}: cannot read the stored run config: {e}") from None
+    diffs = _differing_fields(stored, config.to_dict())
+    if diffs:
+        first = diffs[0]
+        also = f" (also differs: {', '.join(diffs[1:])})" if len(diffs) > 1 else ""
+        raise RunConfigMismatch(
+            str(path),
+            first,
+            f"stored {_lookup(stored, first)!r}, requested {_lookup(config.to_dict(), first)!r}; "
+            f"a run resumes only with the same config, use another --out directory{also}",
+        )
+
+
+def _differing_fields(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Sorted dotted names where two JSON values differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[str] = []
+        for key in sorted(set(a) | set(b)):
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if key not in a or key not in b:
+                out.append(name)
+            else:
+                out.extend(_differing_fields(a[key], b[key], name))
+        return out
+    same = a == b and type(a) is type(b)
+    return [] if same else [prefix or "<root>"]
+
+
+def _lookup(data: Any, dotted: str) -> Any:
+    for key in dotted.split("."):
+        if not isinstance(data, dict) or key not in data:
+            return "<absent>"
+        data = data[key]
+    return data
+
+
+def _append_line(f: IO[bytes], line: str) -> None:
+    f.write(line.encode("utf-8") + b"\n")
+    f.flush()
+    os.fsync(f.fileno())
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    _atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write to a temporary file beside ``path``, fsync, then os.replace it into place."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=_TMP_SUFFIX)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _check_seed(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be a non-negative int, got {value!r}")

@@ -1,0 +1,35 @@
+"""Shared test setup: headless rendering, and a throwaway cache so tests never touch ~/.cache."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import trimesh  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("HGGD_SIM_CACHE", str(tmp_path_factory.mktemp("cache")))
+
+
+@pytest.fixture
+def box_object():
+    """A 5 x 5 x 8 cm box as a SimObject (its single hull is the box itself)."""
+    from hggd_sim.objects.library import SimObject
+    from hggd_sim.objects.prepare import prepare_mesh
+
+    mesh = prepare_mesh(trimesh.creation.box([0.05, 0.05, 0.08]), "box", "box", "test")
+    return SimObject(mesh, (mesh.vertices.copy(),), 0.15, 1.0)
+
+
+def make_box_object(extents, name="box", mass=0.15):
+    from hggd_sim.objects.library import SimObject
+    from hggd_sim.objects.prepare import prepare_mesh
+
+    mesh = prepare_mesh(trimesh.creation.box(extents), name, name, "test")
+    return SimObject(mesh, (np.asarray(mesh.vertices).copy(),), mass, 1.0)

@@ -1,0 +1,74 @@
+"""The CoACD decomposition cache: keys, lookups, robustness, the batch build."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from hggd_sim.objects import decompose
+from hggd_sim.objects.decompose import DecompositionParams, build_cache, lookup
+from hggd_sim.objects.prepare import prepare_mesh
+from hggd_sim.objects.source import ObjectSource
+
+
+def _l_shape() -> trimesh.Trimesh:
+    a = trimesh.creation.box((0.06, 0.02, 0.02))
+    b = trimesh.creation.box((0.02, 0.06, 0.02))
+    b.apply_translation((-0.02, 0.02, 0.0))
+    return trimesh.boolean.union([a, b], engine="manifold")
+
+
+def test_decomposes_a_concave_shape_and_caches_it(tmp_path, monkeypatch):
+    mesh = prepare_mesh(_l_shape(), "L", "L", "t")
+    params = DecompositionParams()
+    hulls = decompose.decompose(mesh, params, tmp_path)
+    assert len(hulls) >= 2
+    total = sum(trimesh.convex.convex_hull(h).volume for h in hulls)
+    assert total == pytest.approx(mesh.volume_m3, rel=0.15)
+
+    def fail(*_):
+        raise AssertionError("CoACD ran although the entry was cached")
+
+    monkeypatch.setattr(decompose, "run_coacd", fail)
+    again = decompose.decompose(mesh, params, tmp_path)
+    assert len(again) == len(hulls)
+    assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(again, hulls))
+
+
+def test_key_covers_content_and_every_parameter(tmp_path):
+    mesh = prepare_mesh(trimesh.creation.box((0.05, 0.05, 0.05)), "b", "b", "t")
+    params = DecompositionParams()
+    decompose.decompose(mesh, params, tmp_path)
+    assert lookup(mesh, params, [tmp_path]) is not None
+    assert lookup(mesh, DecompositionParams(threshold=0.05), [tmp_path]) is None
+    assert lookup(mesh, DecompositionParams(max_ch_vertex=64), [tmp_path]) is None
+    other = prepare_mesh(trimesh.creation.box((0.05, 0.05, 0.051)), "b", "b", "t")
+    assert lookup(other, params, [tmp_path]) is None
+
+
+def test_corrupt_entry_is_a_miss_not_a_crash(tmp_path):
+    mesh = prepare_mesh(trimesh.creation.box((0.05, 0.05, 0.05)), "b", "b", "t")
+    params = DecompositionParams()
+    path = decompose.store(mesh, params, [mesh.vertices], tmp_path)
+    path.write_bytes(b"truncated")
+    assert lookup(mesh, params, [tmp_path]) is None
+    hulls = decompose.decompose(mesh, params, tmp_path)  # rebuilt and rewritten
+    assert len(hulls) == 1 and lookup(mesh, params, [tmp_path]) is not None
+
+
+def test_batch_build_skips_bad_meshes(tmp_path):
+    good = tmp_path / "good.stl"
+    trimesh.creation.box((0.04, 0.04, 0.04)).export(good)
+    bad = tmp_path / "bad.stl"
+    bad.write_bytes(b"")
+    sources = [ObjectSource("good", "t", good), ObjectSource("bad", "t", bad)]
+    report = build_cache(
+        sources, DecompositionParams(), tmp_path / "cache", workers=1, progress=False
+    )
+    assert report.built == ["good"] and list(report.failed) == ["bad"]
+    assert "empty" in report.failed["bad"]
+    again = build_cache(
+        sources, DecompositionParams(), tmp_path / "cache", workers=1, progress=False
+    )
+    assert again.built == [] and again.cached == ["good"]

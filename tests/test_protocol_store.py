@@ -1,0 +1,303 @@
+"""The run directory: append-only rows, resume after a kill, config checks, episode seeds."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hggd_sim.errors import ConfigError
+from hggd_sim.protocol.outcomes import Outcome
+from hggd_sim.protocol.records import (
+    AttemptRecord,
+    ChosenGrasp,
+    EndReason,
+    EpisodeRecord,
+    RecordError,
+)
+from hggd_sim.protocol.store import (
+    ATTEMPTS_FILE,
+    EPISODES_FILE,
+    SUMMARY_FILE,
+    RunConfig,
+    RunConfigMismatch,
+    RunDirectoryError,
+    RunStore,
+    episode_rng,
+    episode_seed,
+)
+
+N_EPISODES = 6
+CONFIG = RunConfig("pile", "antipodal", 0, {"num_objects": 5, "layout": "pile"}, {"top_k": 20})
+FAILURES = (Outcome.EMPTY, Outcome.SLIPPED, Outcome.COLLISION)
+
+
+def fake_episode(run_seed: int, index: int) -> tuple[list[AttemptRecord], EpisodeRecord]:
+    """A deterministic stand-in for a clutter-clearing episode: everything from its seed.
+
+    Each attempt removes at most one object, so every episode has at least 3 attempts.
+    """
+    seed = episode_seed(run_seed, index)
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 6))
+    on_table = list(range(n))
+    attempts: list[AttemptRecord] = []
+    removed = knocked = failures = 0
+    end = EndReason.MAX_ATTEMPTS
+    for k in range(8):
+        target = on_table[int(rng.integers(len(on_table)))]
+        outcome = Outcome.SUCCESS if rng.random() < 0.6 else FAILURES[int(rng.integers(3))]
+        knocked_names: list[str] = []
+        if outcome is Outcome.SUCCESS:
+            on_table.remove(target)
+            removed += 1
+            failures = 0
+        else:
+            failures += 1
+            if outcome is Outcome.COLLISION and len(on_table) > 1:
+                other = next(i for i in on_table if i != target)
+                on_table.remove(other)
+                knocked += 1
+                knocked_names.append(f"obj_{other}")
+        T = np.eye(4)
+        T[:3, 3] = rng.uniform(-0.1, 0.1, size=3)
+        attempts.append(
+            AttemptRecord(
+                episode=index,
+                episode_seed=seed,
+                attempt=k,
+                grasp=ChosenGrasp(T, float(rng.uniform(0.01, 0.08)), float(rng.random())),
+                outcome=outcome,
+                object_index=target,
+                object_name=f"obj_{target}",
+                knocked_off=tuple(knocked_names),
+                perception_s=float(rng.uniform(0.05, 0.2)),
+                planning_s=float(rng.uniform(0.001, 0.01)),
+                execution_s=float(rng.uniform(2.0, 6.0)),
+            )
+        )
+        if not on_table:
+            end = EndReason.CLEARED
+            break
+        if failures == 3:
+            end = EndReason.CONSECUTIVE_FAILURES
+            break
+    episode = EpisodeRecord(
+        episode=index,
+        episode_seed=seed,
+        task=CONFIG.task,
+        policy=CONFIG.policy,
+        num_objects=n,
+        objects_removed=removed,
+        attempts=len(attempts),
+        cleared=end is EndReason.CLEARED,
+        end_reason=end,
+        knocked_off=knocked,
+        wall_s=float(rng.uniform(10.0, 60.0)),
+    )
+    return attempts, episode
+
+
+def run_episode(store: RunStore, index: int) -> None:
+    attempts, episode = fake_episode(store.config.seed, index)
+    for a in attempts:
+        store.append_attempt(a)
+    store.append_episode(episode)
+    store.write_summary()
+
+
+def unbroken_run(tmp_path):
+    out = tmp_path / "unbroken"
+    with RunStore.open(out, CONFIG) as store:
+        for i in store.remaining(N_EPISODES):
+            run_episode(store, i)
+    return out
+
+
+def files(out):
+    return {name: (out / name).read_bytes() for name in (ATTEMPTS_FILE, EPISODES_FILE)}
+
+
+def test_episode_seeds_are_reproducible_and_distinct():
+    # A golden value: changing the derivation changes every published run.
+    assert episode_seed(0, 0) == episode_seed(0, 0) == 4334430513956379144
+    seeds = {episode_seed(s, i) for s in (0, 1, 2) for i in range(50)}
+    assert len(seeds) == 150  # seed 0 is a seed like any other, distinct from 1 and 2
+    assert all(0 <= s < 2**63 for s in seeds)
+    assert episode_seed(0, 1) != episode_seed(1, 0)
+    # the recorded int seed alone reproduces the episode's generator
+    a = episode_rng(0, 3).random(4)
+    b = np.random.default_rng(episode_seed(0, 3)).random(4)
+    np.testing.assert_array_equal(a, b)
+    assert episode_seed(0, 5) == int(
+        np.random.SeedSequence(0).spawn(6)[5].generate_state(1, np.uint64)[0] >> np.uint64(1)
+    )
+    with pytest.raises(ValueError, match="run_seed"):
+        episode_seed(-1, 0)
+    with pytest.raises(ValueError, match="index"):
+        episode_seed(0, True)
+
+
+def test_new_run_directory_layout(tmp_path):
+    out = unbroken_run(tmp_path)
+    config = json.loads((out / "config.json").read_text())
+    assert config == {
+        "task": "pile",
+        "policy": "antipodal",
+        "seed": 0,
+        "task_settings": {"num_objects": 5, "layout": "pile"},
+        "policy_settings": {"top_k": 20},
+    }
+    episodes = [json.loads(x) for x in (out / EPISODES_FILE).read_text().splitlines()]
+    assert [e["episode"] for e in episodes] == list(range(N_EPISODES))
+    attempts = [json.loads(x) for x in (out / ATTEMPTS_FILE).read_text().splitlines()]
+    assert len(attempts) == sum(e["attempts"] for e in episodes)
+    summary = json.loads((out / SUMMARY_FILE).read_text())
+    assert summary["episodes"] == N_EPISODES and summary["seed"] == 0
+    successes = sum(a["outcome"] == "success" for a in attempts)
+    assert summary["grasp_success_rate"] == pytest.approx(successes / len(attempts))
+    assert sorted(p.name for p in out.iterdir()) == [
+        ATTEMPTS_FILE,
+        "config.json",
+        EPISODES_FILE,
+        SUMMARY_FILE,
+    ]  # no temporary files left behind
+
+
+@pytest.mark.parametrize("kill", ["mid_attempt", "attempt_without_newline", "mid_episode_row"])
+def test_killed_run_resumes_to_the_unbroken_rows(tmp_path, kill):
+    expected = files(unbroken_run(tmp_path))
+    out = tmp_path / "broken"
+    killed_episode = 3
+    with RunStore.open(out, CONFIG) as store:
+        for i in range(killed_episode):
+            run_episode(store, i)
+        attempts, episode = fake_episode(CONFIG.seed, killed_episode)
+        assert len(attempts) >= 3
+        for a in attempts[: 2 if kill != "mid_episode_row" else len(attempts)]:
+            store.append_attempt(a)
+    if kill == "mid_attempt":
+        target, tail = ATTEMPTS_FILE, attempts[2].to_json()[:37]
+    elif kill == "attempt_without_newline":
+        target, tail = ATTEMPTS_FILE, attempts[2].to_json()
+    else:
+        target, tail = EPISODES_FILE, episode.to_json()[:-5]
+    with open(out / target, "ab") as f:
+        f.write(tail.encode())
+
+    with RunStore.open(out, CONFIG) as store:
+        rec = store.recovery
+        assert rec.resumed and rec.finished == (0, 1, 2)
+        assert rec.dropped_partial_lines == 1
+        assert rec.dropped_attempt_rows == (2 if kill != "mid_episode_row" else len(attempts))
+        assert store.remaining(N_EPISODES) == [3, 4, 5]
+        # the files on disk already hold only the finished episodes' rows
+        on_disk = [
+            AttemptRecord.from_json(x) for x in (out / ATTEMPTS_FILE).read_text().splitlines()
+        ]
+        assert {a.episode for a in on_disk} == {0, 1, 2}
+        for i in store.remaining(N_EPISODES):
+            run_episode(store, i)
+    assert files(out) == expected
+    rows = [json.loads(x) for x in (out / ATTEMPTS_FILE).read_text().splitlines()]
+    keys = [(r["episode"], r["attempt"]) for r in rows]
+    assert len(keys) == len(set(keys))
+    assert (out / SUMMARY_FILE).read_text() == (tmp_path / "unbroken" / SUMMARY_FILE).read_text()
+
+
+def test_resume_of_a_clean_run_changes_nothing(tmp_path):
+    out = unbroken_run(tmp_path)
+    before = files(out)
+    with RunStore.open(out, CONFIG) as store:
+        assert store.recovery.dropped_attempt_rows == store.recovery.dropped_partial_lines == 0
+        assert store.remaining(N_EPISODES) == []
+        assert store.remaining(N_EPISODES + 2) == [N_EPISODES, N_EPISODES + 1]
+        assert len(store.episodes) == N_EPISODES
+    assert files(out) == before
+
+
+@pytest.mark.parametrize(
+    "config, field",
+    [
+        (RunConfig("pile", "antipodal", 1, CONFIG.task_settings, CONFIG.policy_settings), "seed"),
+        (RunConfig("packed", "antipodal", 0, CONFIG.task_settings, CONFIG.policy_settings), "task"),
+        (
+            RunConfig("pile", "antipodal", 0, {"num_objects": 8, "layout": "pile"}, {"top_k": 20}),
+            "task_settings.num_objects",
+        ),
+        (
+            RunConfig("pile", "antipodal", 0, CONFIG.task_settings, {"top_k": 20, "nms": True}),
+            "policy_settings.nms",
+        ),
+    ],
+)
+def test_resume_with_another_config_is_refused(tmp_path, config, field):
+    out = tmp_path / "run"
+    RunStore.open(out, CONFIG).close()
+    with pytest.raises(RunConfigMismatch) as err:
+        RunStore.open(out, config)
+    assert err.value.field == field
+    assert f"field '{field}'" in str(err.value) and "config.json" in str(err.value)
+    assert isinstance(err.value, ConfigError)
+
+
+def test_mismatch_message_shows_both_values(tmp_path):
+    out = tmp_path / "run"
+    RunStore.open(out, CONFIG).close()
+    other = RunConfig("pile", "antipodal", 0, {"num_objects": 8, "layout": "pile"}, {"top_k": 20})
+    with pytest.raises(RunConfigMismatch, match="stored 5, requested 8"):
+        RunStore.open(out, other)
+
+
+def test_a_foreign_directory_is_refused(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(RunDirectoryError, match="notes.txt"):
+        RunStore.open(tmp_path, CONFIG)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    RunStore.open(empty, CONFIG).close()  # an existing empty folder is fine
+
+
+def test_a_corrupt_row_that_is_not_the_last_raises(tmp_path):
+    out = unbroken_run(tmp_path)
+    lines = (out / ATTEMPTS_FILE).read_text().splitlines(keepends=True)
+    lines[2] = '{"episode": 0, "broken\n'
+    (out / ATTEMPTS_FILE).write_text("".join(lines))
+    with pytest.raises(RecordError, match=r"attempts.jsonl:3: unreadable row"):
+        RunStore.open(out, CONFIG)
+
+
+def test_append_checks(tmp_path):
+    with RunStore.open(tmp_path / "run", CONFIG) as store:
+        attempts, episode = fake_episode(CONFIG.seed, 0)
+        with pytest.raises(RecordError, match="attempt 1 appended, expected 0"):
+            store.append_attempt(attempts[1])
+        other_seed = fake_episode(7, 0)[0][0]
+        with pytest.raises(RecordError, match="episode_seed"):
+            store.append_attempt(other_seed)
+        for a in attempts[:-1]:
+            store.append_attempt(a)
+        with pytest.raises(RecordError, match="attempts"):
+            store.append_episode(episode)
+        store.append_attempt(attempts[-1])
+        store.append_episode(episode)
+        assert store.is_finished(0)
+        with pytest.raises(RecordError, match="already finished"):
+            store.append_episode(episode)
+        with pytest.raises(RecordError, match="already finished"):
+            store.append_attempt(attempts[0])
+        assert store.recording_path(7) == tmp_path / "run" / "recordings" / "episode_0007.rrd"
+        assert store.recording_path(7).parent.is_dir()
+
+
+def test_run_config_validation():
+    with pytest.raises(ConfigError, match="field 'seed'"):
+        RunConfig("pile", "oracle", -3)
+    with pytest.raises(ConfigError, match="field 'task_settings'"):
+        RunConfig("pile", "oracle", 0, {"bad": object()})
+    c = RunConfig("pile", "oracle", np.int64(0), {"size": (1, 2)})
+    assert c.seed == 0 and type(c.seed) is int and c.task_settings == {"size": [1, 2]}
+    assert RunConfig.from_dict(c.to_dict()) == c
+    with pytest.raises(ConfigError, match="field 'policy_settings': missing"):
+        RunConfig.from_dict({"task": "pile", "policy": "oracle", "seed": 0, "task_settings": {}})
