@@ -27,6 +27,12 @@ def box_object():
     return SimObject(mesh, (mesh.vertices.copy(),), 0.15, 1.0)
 
 
+@pytest.fixture
+def make_box():
+    """A factory: make_box(extents, name="box", mass=0.15) -> SimObject."""
+    return make_box_object
+
+
 def make_box_object(extents, name="box", mass=0.15):
     from hggd_sim.objects.library import SimObject
     from hggd_sim.objects.prepare import prepare_mesh

@@ -79,8 +79,8 @@ def look_at(
     z = np.asarray(target, float) - np.asarray(eye, float)
     z /= np.linalg.norm(z)
     x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-6:  # looking straight down: pick image x along world -y
-        x = np.array([0.0, -1.0, 0.0])
+    if np.linalg.norm(x) < 1e-6:  # looking (almost) straight down: image x along world -y
+        x = np.array([0.0, -1.0, 0.0]) - z[1] * -z
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return make_T(np.stack([x, y, z], axis=1), eye)

@@ -66,17 +66,23 @@ class ObjectPool:
 
     def sample(self, n: int, rng: np.random.Generator) -> list[SimObject]:
         """n objects drawn without replacement (with replacement if the set is smaller)."""
-        order = rng.permutation(len(self.sources))
-        if len(order) < n:
-            order = np.concatenate([order, rng.integers(0, len(self.sources), n - len(order))])
-        chosen: list[SimObject] = []
-        for i in order:
-            obj = self.get(int(i))
-            if obj is not None:
-                chosen.append(obj)
+        chosen = []
+        for obj in self.draw(rng):
+            chosen.append(obj)
             if len(chosen) == n:
                 return chosen
         raise HggdSimError(f"only {len(chosen)} of {len(self.sources)} objects load; {n} needed")
+
+    def draw(self, rng: np.random.Generator):
+        """Objects in a random order: every loadable object once, then with replacement."""
+        for i in rng.permutation(len(self.sources)):
+            obj = self.get(int(i))
+            if obj is not None:
+                yield obj
+        while len(self._bad) < len(self.sources):
+            obj = self.get(int(rng.integers(0, len(self.sources))))
+            if obj is not None:
+                yield obj
 
 
 def _radius(obj: SimObject) -> float:
@@ -98,30 +104,32 @@ def pile_poses(
     return poses
 
 
-def packed_poses(objects: Sequence[SimObject], recipe: SceneRecipe, rng: np.random.Generator):
-    """Upright with a random yaw, placed one by one where they do not overlap.
+def packed_poses(pool: ObjectPool, n: int, recipe: SceneRecipe, rng: np.random.Generator):
+    """Upright objects with random yaws, placed one by one where they overlap nothing.
 
-    Objects that find no free spot in 200 tries are left out (the caller resamples if too
-    few remain).
+    Objects are drawn from the pool in random order; one that finds no free spot in 100
+    tries is passed over, so the scene fills with up to ``n`` objects. Returns the objects
+    and their poses.
     """
     half = recipe.workspace_m / 2
     placed: list[tuple[np.ndarray, float]] = []
-    poses: list[tuple[np.ndarray, np.ndarray] | None] = []
-    for obj in objects:
+    objects, poses = [], []
+    for tried, obj in enumerate(pool.draw(rng)):
+        if len(objects) == n or tried >= 4 * n:
+            break
         yaw = rng.uniform(-np.pi, np.pi)
         quat = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
         v = obj.mesh.vertices
         r = float(np.max(np.linalg.norm(v[:, :2], axis=1)))
         z = names.TABLE_TOP_Z - float(v[:, 2].min()) + 0.002
-        pose = None
-        for _ in range(200):
+        for _ in range(100):
             xy = rng.uniform(-half + r, half - r, size=2) if half > r else np.zeros(2)
             if all(np.linalg.norm(xy - c) >= r + rc + recipe.packed_gap_m for c, rc in placed):
                 placed.append((xy, r))
-                pose = (np.array([xy[0], xy[1], z]), quat)
+                objects.append(obj)
+                poses.append((np.array([xy[0], xy[1], z]), quat))
                 break
-        poses.append(pose)
-    return poses
+    return objects, poses
 
 
 def settle(scene: Scene, spec: SettleSpec, chunk_steps: int = 10) -> float:
@@ -155,15 +163,14 @@ def _candidate(
 ) -> Scene | None:
     rng = np.random.default_rng(np.random.SeedSequence([seed, k]))
     lo, hi = recipe.num_objects
-    objects = pool.sample(int(rng.integers(lo, hi + 1)), rng)
+    n = int(rng.integers(lo, hi + 1))
     box_half = None
     if recipe.layout == "pile":
+        objects = pool.sample(n, rng)
         box_half = 0.6 * recipe.workspace_m / 2
         poses = pile_poses(objects, recipe, box_half, rng)
     else:
-        placed = packed_poses(objects, recipe, rng)
-        objects = [o for o, p in zip(objects, placed) if p is not None]
-        poses = [p for p in placed if p is not None]
+        objects, poses = packed_poses(pool, n, recipe, rng)
         if len(objects) < lo:
             return None
     spec = build_spec(objects, poses, recipe.camera, recipe.physics, robot, box_half)

@@ -22,6 +22,7 @@ def write_json(path: Path, payload: Any) -> None:
     with os.fdopen(fd, "w") as f:
         json.dump(payload, f, indent=2)
         f.write("\n")
+    os.chmod(tmp, 0o644)
     os.replace(tmp, path)
 
 
