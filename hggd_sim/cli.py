@@ -12,6 +12,9 @@ from pathlib import Path
 
 from hggd_sim.errors import HggdSimError
 
+#: The policy `hggd-sim demo` and `hggd-sim run` use unless told otherwise.
+DEMO_POLICY = "antipodal"
+
 
 def _setup_env() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -65,9 +68,36 @@ def cmd_objects(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from hggd_sim.detectors.registry import load_policy
+    from hggd_sim.protocol.runner import RunRequest, format_summary, run
+    from hggd_sim.task import load_task
+
+    task = load_task(args.task)
+    if args.objects:
+        task = task.with_objects(args.objects)
+    request = RunRequest(task, load_policy(args.policy), args.episodes, args.seed, Path(args.out),
+                         record=args.record, resume=args.resume)  # fmt: skip
+    summary = run(request, progress=not args.quiet)
+    print(format_summary(summary))
+    print(f"results in {args.out}/ (attempts.jsonl, episodes.jsonl, summary.json"
+          + (", recordings/" if args.record else "") + ")")  # fmt: skip
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    import subprocess
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise HggdSimError(f"{path}: no such recording")
+    return subprocess.call([sys.executable, "-m", "rerun", str(path)])
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    args.task, args.objects, args.record = "pile", None, True
-    return cmd_scene(args)
+    args.task, args.objects, args.record, args.resume = "pile", None, True, True
+    args.episodes, args.quiet = 1, False
+    return cmd_run(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -75,29 +105,40 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("demo", help="build a seeded pile scene and save what the camera sees")
+    p = sub.add_parser("demo", help="run one recorded clutter-clearing episode on the defaults")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--policy", default=DEMO_POLICY)
     p.add_argument("--out", default="demo_out")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser(
-        "scene", help="build one scene and write rgb.png, depth.npy, camera.json, scene.json"
-    )
+    p = sub.add_parser("run", help="run seeded clutter-clearing episodes with a policy")
+    p.add_argument("--task", default="pile", help="task name (tasks/*.toml) or a .toml path")
+    p.add_argument("--policy", default=DEMO_POLICY, help="policy name (policies/*.toml) or a .toml path")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--objects", help="override the task's object set, e.g. ycb-test or mesh-dir:PATH")
+    p.add_argument("--record", action="store_true", help="write recordings/episode_XXXX.rrd")
+    p.add_argument("--resume", action="store_true", help="continue a killed run in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("view", help="open a recording (.rrd) in the rerun viewer")
+    p.add_argument("file")
+    p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("scene", help="build one scene and write rgb.png, depth.npy, camera.json, scene.json")
     p.add_argument("--task", default="pile", help="task name (tasks/*.toml) or a .toml path")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
-    p.add_argument(
-        "--objects", help="override the task's object set, e.g. ycb-test or mesh-dir:PATH"
-    )
+    p.add_argument("--objects", help="override the task's object set, e.g. ycb-test or mesh-dir:PATH")
     p.add_argument("--record", action="store_true", help="also write a rerun recording scene.rrd")
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("assets", help="object assets")
     asub = p.add_subparsers(dest="assets_command", required=True)
     b = asub.add_parser("build", help="convex-decompose an object set into the cache (CoACD)")
-    b.add_argument(
-        "--set", default="ycb", help="object-set spec, e.g. ycb, procedural, mesh-dir:PATH"
-    )
+    b.add_argument("--set", default="ycb", help="object-set spec, e.g. ycb, procedural, mesh-dir:PATH")
     b.add_argument("--cache", help="cache folder (default: $HGGD_SIM_CACHE or ~/.cache/hggd_sim)")
     b.add_argument("--workers", type=int, default=2)
     b.set_defaults(func=cmd_assets_build)

@@ -31,6 +31,8 @@ class EndReason(str, Enum):
     """Why an episode stopped. The value is the on-disk string."""
 
     CLEARED = "cleared"
+    #: The table is empty, but some objects left it other than by grasping: not cleared.
+    EMPTIED = "emptied"
     NO_GRASP = "no_grasp"
     MAX_ATTEMPTS = "max_attempts"
     CONSECUTIVE_FAILURES = "consecutive_failures"

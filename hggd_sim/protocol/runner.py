@@ -1,0 +1,101 @@
+"""Run the episodes of one (task, policy, seed) into a run directory, resumably.
+
+Episode ``i`` of a run with seed ``s`` always gets the seed ``episode_seed(s, i)``, so a
+resumed run gives exactly what an unbroken one does: finished episodes are kept, the rows
+of an interrupted one are dropped and it is run again from its start.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from hggd_sim.config import to_table
+from hggd_sim.detectors.registry import PolicySpec, make_detector, policy_settings_dict
+from hggd_sim.protocol.episode import EpisodeSetup, run_episode
+from hggd_sim.protocol.metrics import Summary
+from hggd_sim.protocol.store import RunConfig, RunDirectoryError, RunStore
+from hggd_sim.scene.generate import ObjectPool
+from hggd_sim.task import TaskSpec
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One run: ``episodes`` episodes of ``task`` with ``policy`` from run seed ``seed``."""
+
+    task: TaskSpec
+    policy: PolicySpec
+    episodes: int
+    seed: int
+    out: Path
+    record: bool = False
+    resume: bool = False
+
+
+def run_config(task: TaskSpec, policy: PolicySpec, seed: int) -> RunConfig:
+    settings = to_table(task)
+    settings.pop("source", None)
+    return RunConfig(task=task.name, policy=policy.name, seed=seed, task_settings=settings,
+                     policy_settings=policy_settings_dict(policy))  # fmt: skip
+
+
+def run(request: RunRequest, progress: bool = True) -> Summary:
+    """Run (or resume) every episode not yet finished, then write ``summary.json``."""
+    from tqdm import tqdm
+
+    out = Path(request.out)
+    if (out / "config.json").exists() and not request.resume:
+        raise RunDirectoryError(
+            f"{out} already holds a run: pass --resume to continue it, or choose another --out"
+        )
+    config = run_config(request.task, request.policy, request.seed)
+    with RunStore.open(out, config) as store:
+        todo = store.remaining(request.episodes)
+        setup = EpisodeSetup(request.task, request.policy.name, make_detector(request.policy),
+                             ObjectPool.from_recipe(request.task.scene))  # fmt: skip
+        bar = tqdm(total=request.episodes, initial=request.episodes - len(todo), unit="episode",
+                   desc=f"{request.task.name}/{request.policy.name}", disable=not progress)  # fmt: skip
+        for episode in todo:
+            recording = str(store.recording_path(episode)) if request.record else None
+            if recording is not None:
+                Path(recording).parent.mkdir(parents=True, exist_ok=True)
+            record = run_episode(setup, episode, store.episode_seed(episode), store.append_attempt, recording)
+            store.append_episode(record)
+            summary = store.write_summary()
+            bar.set_postfix_str(_postfix(summary))
+            bar.update(1)
+        bar.close()
+        return store.write_summary()
+
+
+def _postfix(summary: Summary) -> str:
+    d = summary.to_dict()
+    gsr = d.get("grasp_success_rate")
+    return f"success {gsr:.0%}" if gsr is not None else ""
+
+
+def format_summary(summary: Summary) -> str:
+    """The summary table printed at the end of ``hggd-sim run``."""
+    d = summary.to_dict()
+
+    def pct(key: str) -> str:
+        v = d.get(key)
+        return "-" if v is None else f"{100 * v:.1f} %"
+
+    ci = d.get("grasp_success_rate_ci95")
+    ci_text = f" (95 % CI {100 * ci[0]:.1f}-{100 * ci[1]:.1f})" if ci else ""
+    lines = [
+        f"task {d['task']}  policy {d['policy']}  seed {d['seed']}",
+        f"  episodes            {d['episodes']}",
+        f"  attempts            {d['attempts']}",
+        f"  grasp success rate  {pct('grasp_success_rate')}{ci_text}",
+        f"  completion rate     {pct('completion_rate')}",
+        f"  declutter rate      {pct('declutter_rate')}",
+        "  outcomes            " + ", ".join(f"{k} {v}" for k, v in d["outcomes"].items() if v),
+    ]
+    return "\n".join(lines)
+
+
+def read_summary(out: Path) -> dict:
+    return json.loads((Path(out) / "summary.json").read_text())
