@@ -61,15 +61,21 @@ def main() -> None:
                 render_seg.append(time.perf_counter() - t)
         rows.append((task_name, cold, warm, objects, render, render_seg))
 
-    print(f"# bench_scene on {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"MUJOCO_GL={os.environ['MUJOCO_GL']}")  # fmt: skip
+    print(
+        f"# bench_scene on {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"MUJOCO_GL={os.environ['MUJOCO_GL']}"
+    )
     print("| task | objects (mean) | build+settle cold ms | build+settle warm ms | RGB-D ms | RGB-D+seg ms |")
     print("|---|---|---|---|---|---|")
     for name, cold, warm, objects, render, seg in rows:
-        print(f"| {name} | {np.mean(objects):.1f} | {_median_ms(cold)} | {_median_ms(warm)} | "
-              f"{_median_ms(render)} | {_median_ms(seg)} |")  # fmt: skip
-    print("\nMedians. cold = fresh object pool (meshes and hulls read from the cache); "
-          "warm = pool reused, as within a run. Targets: RGB-D <= 60 ms, build+settle <= 3000 ms.")  # fmt: skip
+        print(
+            f"| {name} | {np.mean(objects):.1f} | {_median_ms(cold)} | {_median_ms(warm)} | "
+            f"{_median_ms(render)} | {_median_ms(seg)} |"
+        )
+    print(
+        "\nMedians. cold = fresh object pool (meshes and hulls read from the cache); "
+        "warm = pool reused, as within a run. Targets: RGB-D <= 60 ms, build+settle <= 3000 ms."
+    )
 
 
 if __name__ == "__main__":

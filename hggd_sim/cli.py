@@ -46,8 +46,10 @@ def cmd_assets_build(args: argparse.Namespace) -> int:
     sources = resolve_objects(args.set)
     cache = Path(args.cache) if args.cache else None
     report = build_cache(sources, DecompositionParams(), cache, workers=args.workers)
-    print(f"{args.set}: {len(report.built)} decomposed, {len(report.cached)} already cached, "
-          f"{len(report.failed)} failed")  # fmt: skip
+    print(
+        f"{args.set}: {len(report.built)} decomposed, {len(report.cached)} already cached, "
+        f"{len(report.failed)} failed"
+    )
     for name, why in report.failed.items():
         print(f"  skipped {name}: {why}")
     return 0
@@ -76,12 +78,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     task = load_task(args.task)
     if args.objects:
         task = task.with_objects(args.objects)
-    request = RunRequest(task, load_policy(args.policy), args.episodes, args.seed, Path(args.out),
-                         record=args.record, resume=args.resume)  # fmt: skip
+    request = RunRequest(
+        task,
+        load_policy(args.policy),
+        args.episodes,
+        args.seed,
+        Path(args.out),
+        record=args.record,
+        resume=args.resume,
+    )
     summary = run(request, progress=not args.quiet)
     print(format_summary(summary))
-    print(f"results in {args.out}/ (attempts.jsonl, episodes.jsonl, summary.json"
-          + (", recordings/" if args.record else "") + ")")  # fmt: skip
+    print(
+        f"results in {args.out}/ (attempts.jsonl, episodes.jsonl, summary.json"
+        + (", recordings/" if args.record else "")
+        + ")"
+    )
     return 0
 
 

@@ -62,15 +62,11 @@ def _coerce(value: Any, hint: Any, source: str, field: str) -> Any:
             return tuple(_coerce(v, args[0], source, f"{field}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(source, field, f"must have {len(args)} entries, got {len(value)}")
-        return tuple(
-            _coerce(v, a, source, f"{field}[{i}]") for i, (v, a) in enumerate(zip(value, args))
-        )
+        return tuple(_coerce(v, a, source, f"{field}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
     if origin is typing.Literal:
         allowed = typing.get_args(hint)
         if value not in allowed:
-            raise ConfigError(
-                source, field, f"'{value}' is not one of {', '.join(map(str, allowed))}"
-            )
+            raise ConfigError(source, field, f"'{value}' is not one of {', '.join(map(str, allowed))}")
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):

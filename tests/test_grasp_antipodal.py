@@ -39,9 +39,7 @@ def test_quality_definition():
     mu = mu_min_from_normals(y, n_pos, n_neg)
     np.testing.assert_allclose(mu[:3], [0.0, np.tan(0.5), np.tan(0.3)], atol=1e-12)
     assert np.isinf(mu[3])  # a contact normal perpendicular to the closing line
-    np.testing.assert_allclose(
-        score_from_mu([0.0, 0.1, 0.6, 1.1, 5.0, np.inf]), [1, 1, 0.5, 0, 0, 0]
-    )
+    np.testing.assert_allclose(score_from_mu([0.0, 0.1, 0.6, 1.1, 5.0, np.inf]), [1, 1, 0.5, 0, 0, 0])
 
 
 def test_face_to_face_grasp_scores_one(box):

@@ -34,9 +34,7 @@ def test_top_down_grasp_at_the_principal_point():
     t = _encode_one(R0_CENTRE)
     assert (t.u[0], t.v[0]) == pytest.approx((320.0, 180.0))
     assert t.theta[0] == pytest.approx(0.0, abs=1e-12)
-    assert t.gamma[0] == pytest.approx(0.0, abs=1e-12) and t.beta[0] == pytest.approx(
-        0.0, abs=1e-12
-    )
+    assert t.gamma[0] == pytest.approx(0.0, abs=1e-12) and t.beta[0] == pytest.approx(0.0, abs=1e-12)
     assert t.depth_offset_m[0] == pytest.approx(0.02)  # 0.5 m centre, surface at 0.48 m
     assert t.width_px[0] == pytest.approx(0.05 * 600 / 0.5)
     assert t.width_m[0] == pytest.approx(0.05)
@@ -58,9 +56,7 @@ def test_gamma_tilts_towards_the_closing_axis_and_beta_about_it():
     R = R0_CENTRE @ Rotation.from_euler("z", 20, degrees=True).as_matrix()
     t = _encode_one(R)
     assert np.degrees(t.gamma[0]) == pytest.approx(20.0)
-    assert t.beta[0] == pytest.approx(0.0, abs=1e-12) and t.theta[0] == pytest.approx(
-        0.0, abs=1e-12
-    )
+    assert t.beta[0] == pytest.approx(0.0, abs=1e-12) and t.theta[0] == pytest.approx(0.0, abs=1e-12)
     # The approach leans towards +u (the closing direction y0 at theta = 0).
     assert R[0, 0] > 0
     R = R0_CENTRE @ Rotation.from_euler("y", -15, degrees=True).as_matrix()

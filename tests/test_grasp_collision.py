@@ -45,10 +45,7 @@ def test_point_cloud_grasp_around_a_small_cube_is_free_with_points_between():
     # Points between: |y| <= 3 cm covers the cube's y span, x in [-3, 1] cm, |z| <= 5 mm.
     q = cube - [0, 0, 0.02]
     expected = np.count_nonzero(
-        (np.abs(q[:, 0]) <= 0.005)
-        & (-q[:, 2] >= -0.03)
-        & (-q[:, 2] <= 0.01)
-        & (np.abs(q[:, 1]) <= 0.03)
+        (np.abs(q[:, 0]) <= 0.005) & (-q[:, 2] >= -0.03) & (-q[:, 2] <= 0.01) & (np.abs(q[:, 1]) <= 0.03)
     )
     assert res.points_between[0] == expected > 2
     assert res.accepted()[0]
@@ -152,16 +149,13 @@ def test_table_plane():
     # Approaching horizontally 10 cm above the table: clear.
     R = np.column_stack([[1, 0, 0], [0, 1, 0], [0, 0, 1]])
     assert gripper_hull_collisions(make_T(R, [0, 0, 0.1])[None], 0.05, [], 0.0).collision_free[0]
-    assert not gripper_hull_collisions(make_T(R, [0, 0, 0.03])[None], 0.05, [], 0.0).collision_free[
-        0
-    ]
+    assert not gripper_hull_collisions(make_T(R, [0, 0, 0.03])[None], 0.05, [], 0.0).collision_free[0]
 
 
 def test_hull_check_speed_2000_grasps_60_hulls():
     rng = np.random.default_rng(0)
     hulls = [
-        rng.uniform([-0.2, -0.2, 0.02], [0.2, 0.2, 0.1]) + rng.normal(size=(32, 3)) * 0.015
-        for _ in range(60)
+        rng.uniform([-0.2, -0.2, 0.02], [0.2, 0.2, 0.1]) + rng.normal(size=(32, 3)) * 0.015 for _ in range(60)
     ]
     hull_set = HullSet.from_vertices(hulls)
     n = 2000

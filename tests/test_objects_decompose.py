@@ -63,12 +63,8 @@ def test_batch_build_skips_bad_meshes(tmp_path):
     bad = tmp_path / "bad.stl"
     bad.write_bytes(b"")
     sources = [ObjectSource("good", "t", good), ObjectSource("bad", "t", bad)]
-    report = build_cache(
-        sources, DecompositionParams(), tmp_path / "cache", workers=1, progress=False
-    )
+    report = build_cache(sources, DecompositionParams(), tmp_path / "cache", workers=1, progress=False)
     assert report.built == ["good"] and list(report.failed) == ["bad"]
     assert "empty" in report.failed["bad"]
-    again = build_cache(
-        sources, DecompositionParams(), tmp_path / "cache", workers=1, progress=False
-    )
+    again = build_cache(sources, DecompositionParams(), tmp_path / "cache", workers=1, progress=False)
     assert again.built == [] and again.cached == ["good"]

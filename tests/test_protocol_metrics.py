@@ -65,12 +65,10 @@ def run_files(tmp_path):
     (tmp_path / "attempts.jsonl").write_text(ATTEMPTS_JSONL + "\n")
     (tmp_path / "episodes.jsonl").write_text(EPISODES_JSONL + "\n")
     attempts = [
-        AttemptRecord.from_json(line)
-        for line in (tmp_path / "attempts.jsonl").read_text().splitlines()
+        AttemptRecord.from_json(line) for line in (tmp_path / "attempts.jsonl").read_text().splitlines()
     ]
     episodes = [
-        EpisodeRecord.from_json(line)
-        for line in (tmp_path / "episodes.jsonl").read_text().splitlines()
+        EpisodeRecord.from_json(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()
     ]
     return attempts, episodes
 

@@ -181,9 +181,7 @@ def test_from_json_names_missing_and_unknown_fields():
     data = make_episode().to_dict()
     del data["wall_s"]
     data["colour"] = "red"
-    with pytest.raises(
-        RecordError, match=r"missing fields \['wall_s'\], unknown fields \['colour'\]"
-    ):
+    with pytest.raises(RecordError, match=r"missing fields \['wall_s'\], unknown fields \['colour'\]"):
         EpisodeRecord.from_json(json.dumps(data))
     with pytest.raises(RecordError, match="not valid JSON"):
         EpisodeRecord.from_json('{"episode": 3, "episo')

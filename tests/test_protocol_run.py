@@ -71,14 +71,28 @@ def test_episode_rows_are_consistent(small_task, tmp_path):
 
 def test_killed_run_resumes_to_the_unbroken_result(small_task, tmp_path):
     env = {**os.environ, "MUJOCO_GL": "egl"}
-    base = [sys.executable, "-m", "hggd_sim.cli", "run", "--task", str(small_task), "--policy", "oracle",
-            "--episodes", "3", "--seed", "5", "--quiet"]  # fmt: skip
+    base = [
+        sys.executable,
+        "-m",
+        "hggd_sim.cli",
+        "run",
+        "--task",
+        str(small_task),
+        "--policy",
+        "oracle",
+        "--episodes",
+        "3",
+        "--seed",
+        "5",
+        "--quiet",
+    ]
     unbroken = tmp_path / "unbroken"
     subprocess.run([*base, "--out", str(unbroken)], check=True, env=env, capture_output=True)
 
     killed = tmp_path / "killed"
-    proc = subprocess.Popen([*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        [*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 120
     episodes = killed / "episodes.jsonl"
     while time.time() < deadline and proc.poll() is None:
@@ -120,12 +134,20 @@ def test_recorded_episode_verifies_and_holds_the_expected_entities(small_task, t
     out = tmp_path / "rec"
     run(RunRequest(load_task(small_task), load_policy("oracle"), 1, 1, out, record=True), progress=False)
     path = out / "recordings" / "episode_0000.rrd"
-    check = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True,
-                           text=True)  # fmt: skip
+    check = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True, text=True
+    )
     assert check.returncode == 0, check.stdout + check.stderr
     paths = {chunk.entity_path for chunk in RrdReader(path).store().stream()}
-    for entity in (ent.CAMERA, ent.CAMERA_RGB, ent.CAMERA_DEPTH, ent.CLOUD, ent.GRASP_PROPOSALS,
-                   ent.OUTCOME_LOG, "world/scene/object_00"):  # fmt: skip
+    for entity in (
+        ent.CAMERA,
+        ent.CAMERA_RGB,
+        ent.CAMERA_DEPTH,
+        ent.CLOUD,
+        ent.GRASP_PROPOSALS,
+        ent.OUTCOME_LOG,
+        "world/scene/object_00",
+    ):
         assert "/" + entity in paths, entity
     assert any(p.startswith("/world/scene/ur5e") for p in paths)
     # Body poses were logged over sim time at about 25 Hz, not only once per attempt.

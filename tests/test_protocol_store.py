@@ -193,9 +193,7 @@ def test_killed_run_resumes_to_the_unbroken_rows(tmp_path, kill):
         assert rec.dropped_attempt_rows == (2 if kill != "mid_episode_row" else len(attempts))
         assert store.remaining(N_EPISODES) == [3, 4, 5]
         # the files on disk already hold only the finished episodes' rows
-        on_disk = [
-            AttemptRecord.from_json(x) for x in (out / ATTEMPTS_FILE).read_text().splitlines()
-        ]
+        on_disk = [AttemptRecord.from_json(x) for x in (out / ATTEMPTS_FILE).read_text().splitlines()]
         assert {a.episode for a in on_disk} == {0, 1, 2}
         for i in store.remaining(N_EPISODES):
             run_episode(store, i)

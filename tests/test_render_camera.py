@@ -50,9 +50,12 @@ def test_look_at_points_opencv_z_at_the_target_with_y_down(eye, target):
 def _marker_scene(point: np.ndarray, camera: CameraSpec) -> mujoco.MjModel:
     spec = build_spec([], [], camera, PhysicsOptions(), robot=None)
     spec.worldbody.add_geom(
-        name="marker", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], pos=list(point),
+        name="marker",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.01, 0, 0],
+        pos=list(point),
         rgba=[1, 0, 0, 1],
-    )  # fmt: skip
+    )
     return spec.compile()
 
 
@@ -95,13 +98,20 @@ def test_table_back_projects_flat_at_its_height():
 def test_known_box_top_back_projects_at_its_true_height(make_box):
     camera = CameraSpec()
     box = make_box((0.05, 0.06, 0.08))
-    spec = build_spec([box], [(np.array([0.02, 0.03, 0.0401]), np.array([1.0, 0, 0, 0]))], camera,
-                      PhysicsOptions(), robot=None)  # fmt: skip
+    spec = build_spec(
+        [box],
+        [(np.array([0.02, 0.03, 0.0401]), np.array([1.0, 0, 0, 0]))],
+        camera,
+        PhysicsOptions(),
+        robot=None,
+    )
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_step(model, data, nstep=300)
     z_top = data.body(names.object_body(0)).xpos[2] + 0.04
-    geom_to_object = np.where(model.geom_bodyid == model.body(names.object_body(0)).id, 0, -1).astype(np.int32)
+    geom_to_object = np.where(model.geom_bodyid == model.body(names.object_body(0)).id, 0, -1).astype(
+        np.int32
+    )
     with RGBDRenderer(model, names.CAMERA, camera.width, camera.height, geom_to_object) as r:
         obs = r.render(data, segmentation=True)
     points, pixels = depth_to_points(obs.depth_m, obs.K)

@@ -120,9 +120,7 @@ def test_record_scene_from_a_mujoco_model(scene, tmp_path):
     positions = np.array(cloud.column("Points3D:positions").to_pylist()[0])
     assert positions.shape == (4 * 8, 3)  # the valid pixels only
     # the camera looks down from z = 1 m: points lie at z = 1 - depth
-    np.testing.assert_allclose(
-        np.sort(positions[:, 2]), np.sort(1.0 - depth[2:].ravel()), atol=1e-6
-    )
+    np.testing.assert_allclose(np.sort(positions[:, 2]), np.sort(1.0 - depth[2:].ravel()), atol=1e-6)
     packed = np.array(cloud.column("Points3D:colors").to_pylist()[0], dtype=np.uint64)
     red = (packed >> np.uint64(24)) & np.uint64(0xFF)
     np.testing.assert_array_equal(red, rgb[2:, :, 0].ravel())

@@ -59,9 +59,7 @@ def read_rrd(path) -> dict[str, list[dict]]:
         batch = chunk.to_record_batch()
         columns = {n: batch.column(n).to_pylist() for n in batch.schema.names if ":" in n}
         times = {
-            t: batch.column(t).cast("int64").to_pylist()
-            for t in chunk.timeline_names
-            if t != "log_time"
+            t: batch.column(t).cast("int64").to_pylist() for t in chunk.timeline_names if t != "log_time"
         }
         for i in range(batch.num_rows):
             row = {n: v[i] for n, v in columns.items() if v[i] is not None}
@@ -164,9 +162,7 @@ def test_camera_is_logged_with_opencv_intrinsics(recordings):
     np.testing.assert_allclose(cam["Pinhole:image_from_camera"][0], K.T.ravel(), atol=1e-6)
     assert cam["Pinhole:resolution"][0] == [W, H]
     np.testing.assert_allclose(cam["Transform3D:translation"][0], [0.1, -0.2, 0.8], atol=1e-7)
-    np.testing.assert_allclose(
-        cam["Transform3D:mat3x3"][0], T_WORLD_CAMERA[:3, :3].T.ravel(), atol=1e-7
-    )
+    np.testing.assert_allclose(cam["Transform3D:mat3x3"][0], T_WORLD_CAMERA[:3, :3].T.ravel(), atol=1e-7)
     # RDF: right, down, forward (rerun's ViewCoordinates codes R=3, D=2, F=5)
     assert cam["Pinhole:camera_xyz"][0] == [3, 2, 5]
     depth = rows["/world/camera/depth"][0]

@@ -32,9 +32,7 @@ def test_wireframe_in_the_grasp_frame():
 
 @settings(max_examples=50, deadline=None)
 @given(
-    quat=st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
-        lambda q: np.linalg.norm(q) > 0.1
-    ),
+    quat=st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1),
     centre=st.lists(st.floats(-1, 1), min_size=3, max_size=3),
     width=st.floats(0.0, 0.1),
 )

@@ -97,9 +97,7 @@ class AntipodalScore:
     contacts: np.ndarray
 
 
-def mu_min_from_normals(
-    closing: np.ndarray, normal_pos: np.ndarray, normal_neg: np.ndarray
-) -> np.ndarray:
+def mu_min_from_normals(closing: np.ndarray, normal_pos: np.ndarray, normal_neg: np.ndarray) -> np.ndarray:
     """(N,) mu_min = tan(max(angle(y, n+), angle(-y, n-))); inf at 90 degrees or more.
 
     Args:

@@ -109,16 +109,12 @@ def surface_depth_at(depth_m: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.nd
 
 def _rz(a: np.ndarray) -> np.ndarray:
     c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
-    return np.stack(
-        [np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2
-    )
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
 
 
 def _ry(a: np.ndarray) -> np.ndarray:
     c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
-    return np.stack(
-        [np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2
-    )
+    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
 
 
 def _unit(a: np.ndarray) -> np.ndarray:
@@ -156,9 +152,7 @@ def encode(
     K = np.asarray(K, dtype=np.float64)
     c, R = T_cam[:, :3, 3], T_cam[:, :3, :3]
     if np.any(c[:, 2] <= 0):
-        raise ValueError(
-            f"{np.count_nonzero(c[:, 2] <= 0)} grasp centres are not in front of the camera"
-        )
+        raise ValueError(f"{np.count_nonzero(c[:, 2] <= 0)} grasp centres are not in front of the camera")
     u, v = project(c, K)
     ray = _unit(c)
     x, y = R[:, :, 0], R[:, :, 1]

@@ -172,17 +172,11 @@ def gripper_boxes(width_m: np.ndarray | float) -> GripperBoxes:
     pinch = PINCH_IN_BASE_M * 1000.0
     ones = np.ones_like(width)
     lower = np.stack(
-        [
-            np.stack([(z_lo - pinch) * ones, y_lo * ones, -hx * ones], -1)
-            for z_lo, _, y_lo, _, hx in boxes
-        ],
+        [np.stack([(z_lo - pinch) * ones, y_lo * ones, -hx * ones], -1) for z_lo, _, y_lo, _, hx in boxes],
         axis=-2,
     )
     upper = np.stack(
-        [
-            np.stack([(z_hi - pinch) * ones, y_hi * ones, hx * ones], -1)
-            for _, z_hi, _, y_hi, hx in boxes
-        ],
+        [np.stack([(z_hi - pinch) * ones, y_hi * ones, hx * ones], -1) for _, z_hi, _, y_hi, hx in boxes],
         axis=-2,
     )
     lower, upper = lower / 1000.0, upper / 1000.0

@@ -36,9 +36,7 @@ _WORK = 2_000_000  # array elements per vectorised batch, to bound memory
 _INNER_VERTICES = 64  # hulls with more vertices get an inscribed hull of this many
 _SIGNS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
 #: The 12 edges of a box, as index pairs into the corner order of ``_SIGNS``.
-_BOX_EDGES = np.array(
-    [[a, b] for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
-)
+_BOX_EDGES = np.array([[a, b] for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1])
 
 
 def _half_sphere_directions(n: int) -> np.ndarray:
@@ -138,17 +136,12 @@ class HullSet:
         data = tuple(ConvexHullData.from_points(v, f"hull {i}") for i, v in enumerate(hulls))
         center = np.array([0.5 * (d.vertices.min(0) + d.vertices.max(0)) for d in data])
         radius = np.array(
-            [
-                np.linalg.norm(d.vertices - c, axis=1).max()
-                for d, c in zip(data, center, strict=True)
-            ]
+            [np.linalg.norm(d.vertices - c, axis=1).max() for d, c in zip(data, center, strict=True)]
         )
         return HullSet(data, center.reshape(-1, 3), radius.reshape(-1))
 
 
-def boxes_hit_hull(
-    R: np.ndarray, center_w: np.ndarray, half: np.ndarray, hull: ConvexHullData
-) -> np.ndarray:
+def boxes_hit_hull(R: np.ndarray, center_w: np.ndarray, half: np.ndarray, hull: ConvexHullData) -> np.ndarray:
     """(P,) bool, whether each oriented box touches the hull (exact, see module docstring).
 
     Args:
@@ -181,9 +174,7 @@ def _boxes_hit_hull(R, cw, h, hull: ConvexHullData) -> np.ndarray:
     # Separating axes. A box's support along a unit axis n is sum_i h_i |a_i . n|.
     live = _not_separated(R, cw, h, hull.dop_axes, hull.dop_lo, hull.dop_hi)
     idx = np.flatnonzero(live)  # box axes: the hull's bounds in each box's centred frame
-    v_box = (
-        _in_box_frames(hull.vertices, R[idx]) - np.einsum("pj,pji->pi", cw[idx], R[idx])[:, None]
-    )
+    v_box = _in_box_frames(hull.vertices, R[idx]) - np.einsum("pj,pji->pi", cw[idx], R[idx])[:, None]
     keep = ~np.any((v_box.min(axis=1) > h[idx]) | (v_box.max(axis=1) < -h[idx]), axis=1)
     idx, v_box = idx[keep], v_box[keep]
     keep = _not_separated(R[idx], cw[idx], h[idx], hull.normals, hull.face_lo, hull.face_hi)

@@ -122,13 +122,9 @@ class SegmentCaster:
             step = max(2.0 * self._r_cut, 1e-6)
             n_samples = np.ceil(max_t / step).astype(np.int64) + 1
             sample_ray = np.repeat(np.arange(n_rays), n_samples)
-            offsets = np.arange(len(sample_ray)) - np.repeat(
-                np.cumsum(n_samples) - n_samples, n_samples
-            )
+            offsets = np.arange(len(sample_ray)) - np.repeat(np.cumsum(n_samples) - n_samples, n_samples)
             frac = offsets / np.maximum(n_samples[sample_ray] - 1, 1)
-            samples = (
-                origins[sample_ray] + (frac * max_t[sample_ray])[:, None] * directions[sample_ray]
-            )
+            samples = origins[sample_ray] + (frac * max_t[sample_ray])[:, None] * directions[sample_ray]
             near = cKDTree(samples).sparse_distance_matrix(
                 self._tree, 0.5 * step + self._r_cut, output_type="ndarray"
             )
@@ -173,10 +169,5 @@ def _moller_trumbore(
         qvec = _cross(tvec, e1)
         v = np.einsum("ij,ij->i", direction, qvec) * inv
         t = np.einsum("ij,ij->i", e2, qvec) * inv
-        ok = (
-            (np.abs(det) > 1e-15)
-            & (u >= -_EPS_BARY)
-            & (v >= -_EPS_BARY)
-            & (u + v <= 1.0 + _EPS_BARY)
-        )
+        ok = (np.abs(det) > 1e-15) & (u >= -_EPS_BARY) & (v >= -_EPS_BARY) & (u + v <= 1.0 + _EPS_BARY)
     return np.where(ok, t, np.nan)

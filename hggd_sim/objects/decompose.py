@@ -58,9 +58,7 @@ def _entry_name(mesh: PreparedMesh, params: DecompositionParams) -> str:
 def _read(path: Path) -> list[np.ndarray] | None:
     try:
         with np.load(path) as data:
-            hulls = [
-                data[k].astype(np.float64) for k in sorted(data.files) if k.startswith("hull_")
-            ]
+            hulls = [data[k].astype(np.float64) for k in sorted(data.files) if k.startswith("hull_")]
     except Exception as exc:  # a truncated or foreign file is a cache miss, never a crash
         log.warning("ignoring unreadable cache entry %s (%s)", path, exc)
         return None
@@ -72,9 +70,7 @@ def lookup(
 ) -> list[np.ndarray] | None:
     """Cached hulls for ``mesh``, or None."""
     name = _entry_name(mesh, params)
-    for root in (
-        roots if roots is not None else (cache_root() / "decompositions", BUNDLED_DECOMPOSITIONS)
-    ):
+    for root in roots if roots is not None else (cache_root() / "decompositions", BUNDLED_DECOMPOSITIONS):
         path = Path(root) / name
         if path.is_file():
             hulls = _read(path)
@@ -104,9 +100,7 @@ def run_coacd(mesh: PreparedMesh, params: DecompositionParams) -> list[np.ndarra
     return hulls
 
 
-def store(
-    mesh: PreparedMesh, params: DecompositionParams, hulls: list[np.ndarray], root: Path
-) -> Path:
+def store(mesh: PreparedMesh, params: DecompositionParams, hulls: list[np.ndarray], root: Path) -> Path:
     """Write an entry atomically (temporary file, then rename)."""
     root.mkdir(parents=True, exist_ok=True)
     path = root / _entry_name(mesh, params)
@@ -131,9 +125,7 @@ def decompose(
     return hulls
 
 
-def _build_one(
-    source: ObjectSource, params: DecompositionParams, root: Path
-) -> tuple[str, int, bool]:
+def _build_one(source: ObjectSource, params: DecompositionParams, root: Path) -> tuple[str, int, bool]:
     mesh = prepare_source(source)
     cached = lookup(mesh, params, [root, BUNDLED_DECOMPOSITIONS])
     if cached is not None:

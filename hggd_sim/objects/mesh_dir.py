@@ -10,9 +10,7 @@ from hggd_sim.objects.source import ObjectSource
 MESH_SUFFIXES = (".obj", ".stl", ".ply")
 
 
-def mesh_dir_sources(
-    path: Path, scale: float = 1.0, set_name: str | None = None
-) -> list[ObjectSource]:
+def mesh_dir_sources(path: Path, scale: float = 1.0, set_name: str | None = None) -> list[ObjectSource]:
     """Every mesh file directly in ``path`` (sorted), named by its file stem."""
     path = Path(path).expanduser()
     if not path.is_dir():
@@ -21,8 +19,6 @@ def mesh_dir_sources(
         raise ConfigError("objects", "mesh-dir scale", f"must be positive, got {scale}")
     files = sorted(p for p in path.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
     if not files:
-        raise ConfigError(
-            "objects", "mesh-dir", f"'{path}' holds no {', '.join(MESH_SUFFIXES)} files"
-        )
+        raise ConfigError("objects", "mesh-dir", f"'{path}' holds no {', '.join(MESH_SUFFIXES)} files")
     label = set_name or f"mesh-dir:{path}"
     return [ObjectSource(p.stem, label, p, scale) for p in files]

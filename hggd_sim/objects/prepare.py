@@ -61,9 +61,7 @@ def mesh_hash(vertices: np.ndarray, faces: np.ndarray) -> str:
     return h.hexdigest()
 
 
-def prepare_mesh(
-    raw: trimesh.Trimesh, label: str, name: str = "", set_name: str = ""
-) -> PreparedMesh:
+def prepare_mesh(raw: trimesh.Trimesh, label: str, name: str = "", set_name: str = "") -> PreparedMesh:
     """Clean ``raw`` (metres). Raises MeshError naming ``label`` and the problem."""
     vertices = np.asarray(raw.vertices, dtype=np.float64)
     faces = np.asarray(raw.faces, dtype=np.int64)

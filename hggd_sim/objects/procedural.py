@@ -125,15 +125,11 @@ def shape_kind(seed: int, index: int) -> str:
 
 
 def procedural_sources(count: int = DEFAULT_COUNT, seed: int = 0) -> list[ObjectSource]:
-    set_name = (
-        "procedural" if (count, seed) == (DEFAULT_COUNT, 0) else f"procedural:{count}?seed={seed}"
-    )
+    set_name = "procedural" if (count, seed) == (DEFAULT_COUNT, 0) else f"procedural:{count}?seed={seed}"
     sources = []
     for i in range(count):
         kind = shape_kind(seed, i)
         sources.append(
-            ObjectSource(
-                f"proc_{i:03d}_{kind}", set_name, generate=partial(_generate, seed, i, kind)
-            )
+            ObjectSource(f"proc_{i:03d}_{kind}", set_name, generate=partial(_generate, seed, i, kind))
         )
     return sources

@@ -37,9 +37,7 @@ def _number(spec: str, params: dict[str, str], key: str, kind: type, default):
     try:
         return kind(params[key])
     except ValueError as exc:
-        raise ConfigError(
-            "objects", key, f"'{params[key]}' in '{spec}' is not a {kind.__name__}"
-        ) from exc
+        raise ConfigError("objects", key, f"'{params[key]}' in '{spec}' is not a {kind.__name__}") from exc
 
 
 def resolve_one(spec: str) -> list[ObjectSource]:
@@ -63,9 +61,7 @@ def resolve_one(spec: str) -> list[ObjectSource]:
     if base.startswith("shapenet:"):
         seed = _number(spec, params, "seed", int, 0)
         return shapenet_sources(Path(base.removeprefix("shapenet:")), seed, set_name=spec)
-    raise ConfigError(
-        "objects", "set", f"unknown object set '{spec}'; valid sets: {', '.join(NAMED)}"
-    )
+    raise ConfigError("objects", "set", f"unknown object set '{spec}'; valid sets: {', '.join(NAMED)}")
 
 
 def resolve_objects(spec: str) -> list[ObjectSource]:
@@ -78,9 +74,7 @@ def resolve_objects(spec: str) -> list[ObjectSource]:
     seen = set()
     for s in sources:
         if (s.set_name, s.name) in seen:
-            raise ConfigError(
-                "objects", "set", f"'{s.set_name}/{s.name}' is listed twice in '{spec}'"
-            )
+            raise ConfigError("objects", "set", f"'{s.set_name}/{s.name}' is listed twice in '{spec}'")
         seen.add((s.set_name, s.name))
     return sources
 

@@ -81,9 +81,7 @@ def shapenet_sem_sources(root: Path, set_name: str) -> list[ObjectSource]:
     for obj in sorted(models.glob("*.obj")):
         row = rows.get(obj.stem)
         if row is None:
-            raise ConfigError(
-                str(root / "metadata.csv"), "fullId", f"no row for model '{obj.stem}'"
-            )
+            raise ConfigError(str(root / "metadata.csv"), "fullId", f"no row for model '{obj.stem}'")
         try:
             unit = float(row.get("unit") or 0.0)
         except ValueError as exc:
@@ -91,13 +89,9 @@ def shapenet_sem_sources(root: Path, set_name: str) -> list[ObjectSource]:
                 str(root / "metadata.csv"), "unit", f"'{row['unit']}' for '{obj.stem}'"
             ) from exc
         if not unit > 0:
-            raise ConfigError(
-                str(root / "metadata.csv"), "unit", f"missing or not positive for '{obj.stem}'"
-            )
+            raise ConfigError(str(root / "metadata.csv"), "unit", f"missing or not positive for '{obj.stem}'")
         up = _parse_vector(row.get("up", ""), (0.0, 0.0, 1.0))
-        sources.append(
-            ObjectSource(obj.stem, set_name, obj, generate=partial(_load_sem, obj, unit, up))
-        )
+        sources.append(ObjectSource(obj.stem, set_name, obj, generate=partial(_load_sem, obj, unit, up)))
     return sources
 
 
@@ -106,9 +100,7 @@ def shapenet_core_sources(root: Path, set_name: str, seed: int = 0) -> list[Obje
     for obj in sorted(root.glob("*/*/models/model_normalized.obj")):
         synset, object_id = obj.parts[-4], obj.parts[-3]
         name = f"{synset}_{object_id}"
-        sources.append(
-            ObjectSource(name, set_name, obj, generate=partial(_load_core, obj, seed, name))
-        )
+        sources.append(ObjectSource(name, set_name, obj, generate=partial(_load_core, obj, seed, name)))
     return sources
 
 

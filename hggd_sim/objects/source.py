@@ -59,9 +59,7 @@ def load_mesh_file(path: Path | None) -> trimesh.Trimesh:
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for corrupt files
-        raise MeshError(
-            str(path), f"cannot be read as a mesh ({type(exc).__name__}: {exc})"
-        ) from exc
+        raise MeshError(str(path), f"cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError(str(path), "contains no triangles")
     if not np.all(np.isfinite(loaded.vertices)):

@@ -158,8 +158,16 @@ def run_episode(
                 if recorder is not None:
                     rate = successes / executed if executed else None
                     name = record.object_name
-                    _record_attempt(recorder, record.attempt, obs, grasps, result, name, rate,
-                                    np.random.default_rng(record_seq))  # fmt: skip
+                    _record_attempt(
+                        recorder,
+                        record.attempt,
+                        obs,
+                        grasps,
+                        result,
+                        name,
+                        rate,
+                        np.random.default_rng(record_seq),
+                    )
                 if outcome == Outcome.NO_GRASP:
                     end = EndReason.NO_GRASP
                     break

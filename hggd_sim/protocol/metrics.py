@@ -70,9 +70,7 @@ def declutter_rate(episodes: Sequence[EpisodeRecord]) -> float | None:
     return _ratio(sum(e.objects_removed for e in episodes), sum(e.num_objects for e in episodes))
 
 
-def attempts_per_object(
-    attempts: Sequence[AttemptRecord], episodes: Sequence[EpisodeRecord]
-) -> float | None:
+def attempts_per_object(attempts: Sequence[AttemptRecord], episodes: Sequence[EpisodeRecord]) -> float | None:
     """Executed attempts per object removed by grasping (1.0 is ideal), None if none removed."""
     return _ratio(executed_attempts(attempts), sum(e.objects_removed for e in episodes))
 

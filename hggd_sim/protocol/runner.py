@@ -36,8 +36,13 @@ class RunRequest:
 def run_config(task: TaskSpec, policy: PolicySpec, seed: int) -> RunConfig:
     settings = to_table(task)
     settings.pop("source", None)
-    return RunConfig(task=task.name, policy=policy.name, seed=seed, task_settings=settings,
-                     policy_settings=policy_settings_dict(policy))  # fmt: skip
+    return RunConfig(
+        task=task.name,
+        policy=policy.name,
+        seed=seed,
+        task_settings=settings,
+        policy_settings=policy_settings_dict(policy),
+    )
 
 
 def run(request: RunRequest, progress: bool = True) -> Summary:
@@ -52,10 +57,19 @@ def run(request: RunRequest, progress: bool = True) -> Summary:
     config = run_config(request.task, request.policy, request.seed)
     with RunStore.open(out, config) as store:
         todo = store.remaining(request.episodes)
-        setup = EpisodeSetup(request.task, request.policy.name, make_detector(request.policy),
-                             ObjectPool.from_recipe(request.task.scene))  # fmt: skip
-        bar = tqdm(total=request.episodes, initial=request.episodes - len(todo), unit="episode",
-                   desc=f"{request.task.name}/{request.policy.name}", disable=not progress)  # fmt: skip
+        setup = EpisodeSetup(
+            request.task,
+            request.policy.name,
+            make_detector(request.policy),
+            ObjectPool.from_recipe(request.task.scene),
+        )
+        bar = tqdm(
+            total=request.episodes,
+            initial=request.episodes - len(todo),
+            unit="episode",
+            desc=f"{request.task.name}/{request.policy.name}",
+            disable=not progress,
+        )
         for episode in todo:
             recording = str(store.recording_path(episode)) if request.record else None
             if recording is not None:

@@ -40,9 +40,7 @@ class CameraSpec:
 
     def validate(self) -> None:
         if self.width < 16 or self.height < 16:
-            raise ConfigError(
-                "", "width", f"image must be at least 16x16, got {self.width}x{self.height}"
-            )
+            raise ConfigError("", "width", f"image must be at least 16x16, got {self.width}x{self.height}")
         if not self.focal_px > 0:
             raise ConfigError("", "focal_px", f"must be positive, got {self.focal_px}")
         if np.linalg.norm(np.subtract(self.eye, self.target)) < 1e-3:
@@ -72,9 +70,7 @@ def intrinsics(width: int, height: int, focal_px: float) -> np.ndarray:
     )
 
 
-def look_at(
-    eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])
-) -> np.ndarray:
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
     """T_world_camera (OpenCV axes) of a camera at ``eye`` whose z axis points at ``target``."""
     z = np.asarray(target, float) - np.asarray(eye, float)
     z /= np.linalg.norm(z)

@@ -33,13 +33,9 @@ class DepthNoise:
     def validate(self) -> None:
         for name in ("edge_dropout", "random_dropout"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(
-                    "", name, f"must be a probability in [0, 1], got {getattr(self, name)}"
-                )
+                raise ConfigError("", name, f"must be a probability in [0, 1], got {getattr(self, name)}")
         if self.gamma_shape <= 0 or self.correlated_cell_px < 1:
-            raise ConfigError(
-                "", "gamma_shape", "gamma_shape and correlated_cell_px must be positive"
-            )
+            raise ConfigError("", "gamma_shape", "gamma_shape and correlated_cell_px must be positive")
 
     def apply(self, depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """A noisy copy of ``depth_m`` ((H, W) float32, 0 = invalid); the input is untouched."""

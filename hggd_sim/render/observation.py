@@ -29,9 +29,7 @@ class Observation:
     def __post_init__(self) -> None:
         h, w = self.depth_m.shape
         if self.rgb.shape != (h, w, 3) or self.rgb.dtype != np.uint8:
-            raise ValueError(
-                f"rgb must be ({h}, {w}, 3) uint8, got {self.rgb.shape} {self.rgb.dtype}"
-            )
+            raise ValueError(f"rgb must be ({h}, {w}, 3) uint8, got {self.rgb.shape} {self.rgb.dtype}")
         if self.depth_m.dtype != np.float32:
             raise ValueError(f"depth_m must be float32, got {self.depth_m.dtype}")
         if self.K.shape != (3, 3) or self.T_world_camera.shape != (4, 4):

@@ -18,13 +18,9 @@ class Observer:
         cam = scene.recipe.camera
         self.scene = scene
         self.noise = noise if noise is not None else scene.recipe.depth_noise
-        self.renderer = RGBDRenderer(
-            scene.model, names.CAMERA, cam.width, cam.height, scene.geom_to_object
-        )
+        self.renderer = RGBDRenderer(scene.model, names.CAMERA, cam.width, cam.height, scene.geom_to_object)
 
-    def observe(
-        self, rng: np.random.Generator | None = None, segmentation: bool = False
-    ) -> Observation:
+    def observe(self, rng: np.random.Generator | None = None, segmentation: bool = False) -> Observation:
         """One RGB-D observation of the current state. ``rng`` drives the depth noise."""
         obs = self.renderer.render(self.scene.data, segmentation=segmentation)
         if not self.noise.enabled:

@@ -36,9 +36,7 @@ def depth_to_points(depth_m: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.
     return points, np.argwhere(valid)
 
 
-def depth_to_world_points(
-    depth_m: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray
-) -> np.ndarray:
+def depth_to_world_points(depth_m: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
     """(N, 3) float64 world-frame points of every valid pixel."""
     points, _ = depth_to_points(depth_m, K)
     return apply(T_world_camera, points.astype(np.float64))

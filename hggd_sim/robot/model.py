@@ -57,12 +57,15 @@ class RobotPlacement:
     home_q: tuple[float, ...] = (0.0, -1.9, 1.9, -1.571, -1.571, 0.0)
 
 
-def load_arm_with_gripper(pad_condim: int = 4) -> mujoco.MjSpec:
+def load_arm_with_gripper(pad_condim: int = 4, gravcomp: bool = True) -> mujoco.MjSpec:
     """The Menagerie UR5e spec with the 2F-85 attached at ``attachment_site``.
 
     Args:
         pad_condim: contact dimensionality of the finger pads. The stock pads use 3, which
             lets heavy objects swing in the grip; 4 adds torsional friction.
+        gravcomp: compensate gravity on every robot body (MuJoCo ``body.gravcomp = 1``, a
+            passive force). Without it the position servos sag by g(q)/kp, about 1 cm at
+            the pinch site; with it they track the setpoints to well under a millimetre.
     """
     arm = mujoco.MjSpec.from_file(str(menagerie_file(UR5E_XML)))
     gripper = mujoco.MjSpec.from_file(str(menagerie_file(GRIPPER_XML)))
@@ -71,19 +74,25 @@ def load_arm_with_gripper(pad_condim: int = 4) -> mujoco.MjSpec:
             geom.condim = pad_condim
     _match_options(gripper, arm)
     arm.attach(gripper, site=arm.site("attachment_site"), prefix="gripper/")
+    for body in arm.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0 if gravcomp else 0.0
     # The arm's own light targets the wrist and would follow the robot into every image.
     for light in list(arm.lights):
         arm.delete(light)
     return arm
 
 
-def attach_robot(world: mujoco.MjSpec, placement: RobotPlacement, pad_condim: int = 4) -> None:
+def attach_robot(
+    world: mujoco.MjSpec, placement: RobotPlacement, pad_condim: int = 4, gravcomp: bool = True
+) -> None:
     """Attach the arm and gripper to ``world`` at ``placement`` (in place).
 
     Solver options are not inherited from attached children: the caller sets them on the
-    top spec (see :func:`hggd_sim.scene.physics.apply_contact_options`).
+    top spec (see :func:`hggd_sim.scene.physics.apply_contact_options`). ``pad_condim`` and
+    ``gravcomp`` are passed to :func:`load_arm_with_gripper`.
     """
-    arm = load_arm_with_gripper(pad_condim)
+    arm = load_arm_with_gripper(pad_condim, gravcomp)
     _match_options(arm, world)
     half = 0.5 * placement.base_yaw
     # Menagerie's base body carries quat (0, 0, 0, -1); a frame yaw composes with it.
@@ -95,9 +104,9 @@ def attach_robot(world: mujoco.MjSpec, placement: RobotPlacement, pad_condim: in
 
 def set_home(model: mujoco.MjModel, data: mujoco.MjData, placement: RobotPlacement) -> None:
     """Put the arm in its home pose with the gripper open, and hold it there."""
-    for name, q in zip(ARM_JOINTS, placement.home_q):
+    for name, q in zip(ARM_JOINTS, placement.home_q, strict=True):
         data.qpos[model.joint(name).qposadr[0]] = q
-    for name, q in zip(ARM_ACTUATORS, placement.home_q):
+    for name, q in zip(ARM_ACTUATORS, placement.home_q, strict=True):
         data.ctrl[model.actuator(name).id] = q
     data.ctrl[model.actuator(GRIPPER_ACTUATOR).id] = GRIPPER_OPEN
     mujoco.mj_forward(model, data)

@@ -18,6 +18,7 @@ from hggd_sim.objects.library import SimObject, hull_volume
 from hggd_sim.render.camera import CameraSpec, mujoco_from_opencv_camera
 from hggd_sim.robot.model import RobotPlacement, attach_robot
 from hggd_sim.scene import names
+from hggd_sim.scene.parking import PARK_CONTACT_BIT, PARK_ORIGIN, PARK_SPACING
 from hggd_sim.scene.physics import PhysicsOptions, apply_contact_options
 from hggd_sim.transforms import matrix_to_quat_wxyz
 
@@ -26,20 +27,22 @@ TABLE_CENTER = (-0.20, 0.0, names.TABLE_TOP_Z - TABLE_HALF[2])
 FLOOR_Z = -0.70
 PILE_WALL_HEIGHT = 0.22
 PILE_WALL_THICKNESS = 0.01
-#: Removed objects are parked on a shelf far outside the camera's view, one spot each. Their
-#: geoms then collide only with the shelf (contact bit 2), so they rest there and touch
-#: nothing else.
-PARK_ORIGIN = np.array([0.0, 3.0, 0.0])
-PARK_SPACING = 0.4
-PARK_CONTACT_BIT = 2
+#: Removed objects are parked on a shelf far outside the camera's view (see parking.py).
 
 _PALETTE = np.array(
     [
-        [0.90, 0.30, 0.25], [0.25, 0.55, 0.90], [0.95, 0.75, 0.20], [0.35, 0.75, 0.35],
-        [0.70, 0.40, 0.80], [0.95, 0.55, 0.15], [0.30, 0.80, 0.80], [0.85, 0.45, 0.60],
-        [0.60, 0.60, 0.25], [0.55, 0.35, 0.20],
+        [0.90, 0.30, 0.25],
+        [0.25, 0.55, 0.90],
+        [0.95, 0.75, 0.20],
+        [0.35, 0.75, 0.35],
+        [0.70, 0.40, 0.80],
+        [0.95, 0.55, 0.15],
+        [0.30, 0.80, 0.80],
+        [0.85, 0.45, 0.60],
+        [0.60, 0.60, 0.25],
+        [0.55, 0.35, 0.20],
     ]
-)  # fmt: skip
+)
 
 
 def object_color(name: str) -> np.ndarray:
@@ -48,18 +51,17 @@ def object_color(name: str) -> np.ndarray:
     return np.append(_PALETTE[idx], 1.0)
 
 
-def park_position(i: int, radius_m: float) -> np.ndarray:
-    """Where object i rests once removed (its centre, just above the shelf)."""
-    return PARK_ORIGIN + np.array([PARK_SPACING * i, 0.0, radius_m + 0.002])
-
-
 def _add_park_shelf(spec: mujoco.MjSpec, num_objects: int) -> None:
     length = PARK_SPACING * max(num_objects, 1)
     spec.worldbody.add_geom(
-        name="park_shelf", type=mujoco.mjtGeom.mjGEOM_BOX, size=[length / 2 + 0.3, 0.3, 0.02],
+        name="park_shelf",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[length / 2 + 0.3, 0.3, 0.02],
         pos=[PARK_ORIGIN[0] + length / 2, PARK_ORIGIN[1], PARK_ORIGIN[2] - 0.02],
-        contype=PARK_CONTACT_BIT, conaffinity=PARK_CONTACT_BIT, group=1,
-    )  # fmt: skip
+        contype=PARK_CONTACT_BIT,
+        conaffinity=PARK_CONTACT_BIT,
+        group=1,
+    )
 
 
 def _add_table(spec: mujoco.MjSpec) -> None:
@@ -73,9 +75,12 @@ def _add_table(spec: mujoco.MjSpec) -> None:
         friction=[1.0, 0.005, 0.0001],
     )
     wb.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, FLOOR_Z],
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[3, 3, 0.1],
+        pos=[0, 0, FLOOR_Z],
         rgba=[0.3, 0.3, 0.32, 1.0],
-    )  # fmt: skip
+    )
 
 
 def _add_pile_box(spec: mujoco.MjSpec, inner_half: float) -> None:
@@ -89,17 +94,23 @@ def _add_pile_box(spec: mujoco.MjSpec, inner_half: float) -> None:
     }
     for key, (pos, size) in walls.items():
         spec.worldbody.add_geom(
-            name=f"{names.PILE_BOX_PREFIX}{key}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
-            rgba=[0.8, 0.8, 0.9, 0.3], group=1,
-        )  # fmt: skip
+            name=f"{names.PILE_BOX_PREFIX}{key}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=pos,
+            size=size,
+            rgba=[0.8, 0.8, 0.9, 0.3],
+            group=1,
+        )
 
 
 def _add_camera(spec: mujoco.MjSpec, camera: CameraSpec) -> None:
     T = mujoco_from_opencv_camera(camera.T_world_camera())
     spec.worldbody.add_camera(
-        name=names.CAMERA, pos=list(T[:3, 3]), quat=list(matrix_to_quat_wxyz(T[:3, :3])),
+        name=names.CAMERA,
+        pos=list(T[:3, 3]),
+        quat=list(matrix_to_quat_wxyz(T[:3, :3])),
         fovy=camera.fovy_deg,
-    )  # fmt: skip
+    )
     spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, camera.width)
     spec.visual.global_.offheight = max(spec.visual.global_.offheight, camera.height)
     spec.visual.quality.offsamples = 0
@@ -110,9 +121,12 @@ def _add_lights(spec: mujoco.MjSpec) -> None:
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]
     spec.worldbody.add_light(
-        name="top", pos=[0.2, 0.0, 1.5], dir=[-0.1, 0.0, -1.0], castshadow=False,
+        name="top",
+        pos=[0.2, 0.0, 1.5],
+        dir=[-0.1, 0.0, -1.0],
+        castshadow=False,
         diffuse=[0.5, 0.5, 0.5],
-    )  # fmt: skip
+    )
 
 
 def _add_object(
@@ -131,10 +145,15 @@ def _add_object(
         mesh_name = f"{names.object_body(i)}/hull_mesh_{k:02d}"
         spec.add_mesh(name=mesh_name, uservert=hull.astype(np.float32).ravel().tolist())
         body.add_geom(
-            name=names.object_geom(i, k), type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name,
-            density=density, friction=[obj.friction, 0.005, 0.0001], solref=list(physics.object_solref),
-            group=3, rgba=[0.5, 0.5, 0.5, 0.5],
-        )  # fmt: skip
+            name=names.object_geom(i, k),
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mesh_name,
+            density=density,
+            friction=[obj.friction, 0.005, 0.0001],
+            solref=list(physics.object_solref),
+            group=3,
+            rgba=[0.5, 0.5, 0.5, 0.5],
+        )
     visual = f"{names.object_body(i)}/visual_mesh"
     spec.add_mesh(
         name=visual,
@@ -142,9 +161,15 @@ def _add_object(
         userface=obj.mesh.faces.astype(np.int32).ravel().tolist(),
     )
     body.add_geom(
-        name=f"{names.object_body(i)}/visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=visual,
-        contype=0, conaffinity=0, group=2, density=0.0, rgba=list(object_color(obj.name)),
-    )  # fmt: skip
+        name=f"{names.object_body(i)}/visual",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=visual,
+        contype=0,
+        conaffinity=0,
+        group=2,
+        density=0.0,
+        rgba=list(object_color(obj.name)),
+    )
 
 
 def build_spec(

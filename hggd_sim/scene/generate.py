@@ -89,9 +89,7 @@ def _radius(obj: SimObject) -> float:
     return float(np.max(np.linalg.norm(obj.mesh.vertices, axis=1)))
 
 
-def pile_poses(
-    objects: Sequence[SimObject], recipe: SceneRecipe, box_half: float, rng: np.random.Generator
-):
+def pile_poses(objects: Sequence[SimObject], recipe: SceneRecipe, box_half: float, rng: np.random.Generator):
     """Random orientations, stacked in the box so that no two start overlapping."""
     poses, z = [], names.TABLE_TOP_Z + recipe.drop_height_m
     for obj in objects:
@@ -210,6 +208,4 @@ def build_scene(
         scene = _candidate(pool, recipe, seed, k, robot)
         if scene is not None:
             return scene
-    raise HggdSimError(
-        f"no valid {recipe.layout} scene for seed {seed} in {recipe.max_resamples} candidates"
-    )
+    raise HggdSimError(f"no valid {recipe.layout} scene for seed {seed} in {recipe.max_resamples} candidates")

@@ -62,12 +62,8 @@ class SceneRecipe:
     def validate(self) -> None:
         lo, hi = self.num_objects
         if not 1 <= lo <= hi <= 20:
-            raise ConfigError(
-                "", "num_objects", f"need 1 <= min <= max <= 20, got {list(self.num_objects)}"
-            )
+            raise ConfigError("", "num_objects", f"need 1 <= min <= max <= 20, got {list(self.num_objects)}")
         if not 0.1 <= self.workspace_m <= 0.8:
-            raise ConfigError(
-                "", "workspace_m", f"must be within 0.1..0.8 m, got {self.workspace_m}"
-            )
+            raise ConfigError("", "workspace_m", f"must be within 0.1..0.8 m, got {self.workspace_m}")
         if self.max_resamples < 1:
             raise ConfigError("", "max_resamples", "must be at least 1")

@@ -10,7 +10,7 @@ import numpy as np
 from hggd_sim.objects.library import SimObject
 from hggd_sim.robot.model import RobotPlacement, set_home
 from hggd_sim.scene import names
-from hggd_sim.scene.builder import PARK_CONTACT_BIT, park_position
+from hggd_sim.scene.parking import park_object
 from hggd_sim.scene.recipe import SceneRecipe
 from hggd_sim.transforms import pose_to_T
 
@@ -39,9 +39,7 @@ class Scene:
     resamples: int = 0
 
     def __post_init__(self) -> None:
-        self.body_ids = np.array(
-            [self.model.body(names.object_body(i)).id for i in range(len(self.objects))]
-        )
+        self.body_ids = np.array([self.model.body(names.object_body(i)).id for i in range(len(self.objects))])
         self._qpos_adr = np.array(
             [self.model.joint(names.object_joint(i)).qposadr[0] for i in range(len(self.objects))]
         )
@@ -75,18 +73,11 @@ class Scene:
         return [h @ T[:3, :3].T + T[:3, 3] for h in self.objects[i].hulls]
 
     def remove_object(self, i: int) -> None:
-        """Take object i out of the scene: park it on the far shelf, where it touches nothing else."""
-        m, d = self.model, self.data
-        adr, dof = self._qpos_adr[i], self._dof_adr[i]
-        radius = float(np.max(np.linalg.norm(self.objects[i].mesh.vertices, axis=1)))
-        d.qpos[adr : adr + 3] = park_position(i, radius)
-        d.qpos[adr + 3 : adr + 7] = [1.0, 0.0, 0.0, 0.0]
-        d.qvel[dof : dof + 6] = 0.0
-        geoms = (m.geom_bodyid == self.body_ids[i]) & (m.geom_contype > 0)
-        m.geom_contype[geoms] = PARK_CONTACT_BIT
-        m.geom_conaffinity[geoms] = PARK_CONTACT_BIT
+        """Take object i out of the scene (see :mod:`hggd_sim.scene.parking`)."""
+        park_object(
+            self.model, self.data, i, int(self.body_ids[i]), int(self._qpos_adr[i]), int(self._dof_adr[i])
+        )
         self.active[i] = False
-        mujoco.mj_forward(m, d)
 
     def remove_pile_box(self) -> None:
         m = self.model

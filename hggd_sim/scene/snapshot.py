@@ -12,9 +12,7 @@ from hggd_sim.scene.io import write_json, write_observation
 from hggd_sim.task import TaskSpec
 
 
-def write_scene_snapshot(
-    task: TaskSpec, seed: int, out: Path, record: bool = False
-) -> dict[str, Path]:
+def write_scene_snapshot(task: TaskSpec, seed: int, out: Path, record: bool = False) -> dict[str, Path]:
     """Build the task's scene for ``seed``, render it, and write ``rgb.png``, ``depth.npy``,
     ``camera.json``, ``scene.json`` (and ``scene.rrd`` with ``record``)."""
     scene = build_scene(task.scene, seed)

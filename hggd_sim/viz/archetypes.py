@@ -107,9 +107,7 @@ def depth_image(obs: Observation) -> rr.DepthImage:
     return rr.DepthImage(obs.depth_m, meter=1.0)
 
 
-def points3d(
-    points: np.ndarray, colors: np.ndarray | None = None, radius_m: float = 0.002
-) -> rr.Points3D:
+def points3d(points: np.ndarray, colors: np.ndarray | None = None, radius_m: float = 0.002) -> rr.Points3D:
     """A point cloud (N, 3) with optional (N, 3) colours (uint8, or floats in [0, 1])."""
     return rr.Points3D(
         np.asarray(points, dtype=np.float32),
@@ -131,9 +129,7 @@ def grasp_strips(
     widths = grasps.width_m if opening_m is None else np.full(len(grasps), float(opening_m))
     fingers, stem = grasp_wireframes(grasps.T_world_grasp, widths)
     strips = [s.astype(np.float32) for pair in zip(fingers, stem, strict=True) for s in pair]
-    return rr.LineStrips3D(
-        strips, colors=np.repeat(np.asarray(colors), 2, axis=0), radii=float(radius_m)
-    )
+    return rr.LineStrips3D(strips, colors=np.repeat(np.asarray(colors), 2, axis=0), radii=float(radius_m))
 
 
 def proposal_strips(

@@ -23,9 +23,7 @@ def default_blueprint() -> rrb.Blueprint:
             rrb.Spatial3DView(name="world", origin=ent.WORLD),
             rrb.Vertical(
                 rrb.Spatial2DView(name="rgb", origin=ent.CAMERA, contents=f"+ {ent.CAMERA_RGB}"),
-                rrb.Spatial2DView(
-                    name="depth", origin=ent.CAMERA, contents=f"+ {ent.CAMERA_DEPTH}"
-                ),
+                rrb.Spatial2DView(name="depth", origin=ent.CAMERA, contents=f"+ {ent.CAMERA_DEPTH}"),
                 rrb.TimeSeriesView(name="success rate", origin=ent.SUCCESS_RATE),
                 rrb.TextLogView(name="outcomes", origin=ent.OUTCOME_LOG),
             ),

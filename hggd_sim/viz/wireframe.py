@@ -33,9 +33,7 @@ def gripper_wireframe(
         fingers: (4, 3) float64, metres, grasp frame: left tip, left base, right base, right tip.
         stem: (2, 3) float64, metres, grasp frame: palm centre, stem end.
     """
-    fingers, stem = grasp_wireframes(
-        np.eye(4)[None], np.array([width_m]), finger_length_m, stem_length_m
-    )
+    fingers, stem = grasp_wireframes(np.eye(4)[None], np.array([width_m]), finger_length_m, stem_length_m)
     return fingers[0], stem[0]
 
 
@@ -73,9 +71,7 @@ def grasp_wireframes(
     )
 
 
-def score_colors(
-    scores: np.ndarray, low: float | None = None, high: float | None = None
-) -> np.ndarray:
+def score_colors(scores: np.ndarray, low: float | None = None, high: float | None = None) -> np.ndarray:
     """Colours of scores on the viridis-like colormap, low (purple) to high (yellow).
 
     Args:

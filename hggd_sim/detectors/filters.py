@@ -1,0 +1,128 @@
+"""What the UR5e + 2F-85 can execute: approach cone, table clearance, workspace bounds.
+
+Shared by the geometric detectors, so the oracle and the antipodal baseline reject the same
+grasps for the same reasons:
+
+* approach within ``max_approach_deg`` of straight down (the arm reaches downward grasps
+  best; side grasps low on a pile sweep the neighbours);
+* the fingertips stay ``table_clearance_m`` above the table while closing: the 2F-85's
+  fingertips advance up to 13 mm along the approach as the jaws close, so the tip depth
+  is taken at the width where the pads meet the object (the contact width);
+* the grasp centre inside the workspace square (a real robot knows its workspace);
+* no 2F-85 box below the table top, at the grasp width nor fully open
+  (:func:`table_free`; a cropped cloud holds no table points to collide with).
+
+:func:`lift_to_clear_table` moves a grasp that is too deep back along its approach, as far
+as the contacts stay on the pads, instead of dropping it: low objects need it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hggd_sim.errors import ConfigError
+from hggd_sim.grasp.collision import gripper_hull_collisions
+from hggd_sim.grasp.gripper import MAX_WIDTH_M, PAD_SIZE_M, fingertip_x_m
+from hggd_sim.grasp.hulls import HullSet
+from hggd_sim.scene.names import TABLE_TOP_Z
+
+
+@dataclass(frozen=True)
+class ExecutionLimits:
+    """Which grasps the robot can execute.
+
+    Attributes:
+        max_approach_deg: largest angle between the approach and straight down, degrees.
+        table_top_z: height of the table top in the world, metres.
+        table_clearance_m: the fingertips stay this far above the table top.
+        workspace_center_xy: centre of the workspace square on the table, metres.
+        workspace_half_m: half side of the square that grasp centres must lie in, metres.
+        pad_contact_margin_m: a lifted grasp keeps its contacts this far behind the fingertips.
+    """
+
+    max_approach_deg: float = 60.0
+    table_top_z: float = TABLE_TOP_Z
+    table_clearance_m: float = 0.003
+    workspace_center_xy: tuple[float, float] = (0.0, 0.0)
+    workspace_half_m: float = 0.2
+    pad_contact_margin_m: float = 0.005
+
+    def validate(self) -> None:
+        if not 0.0 < self.max_approach_deg <= 180.0:
+            raise ConfigError("", "max_approach_deg", f"must be in (0, 180], got {self.max_approach_deg}")
+        if self.table_clearance_m < 0.0:
+            raise ConfigError("", "table_clearance_m", "must be >= 0")
+        if self.workspace_half_m <= 0.0:
+            raise ConfigError("", "workspace_half_m", "must be positive")
+        if self.pad_contact_margin_m < 0.0:
+            raise ConfigError("", "pad_contact_margin_m", "must be >= 0")
+
+
+def angle_from_vertical(T_world_grasp: np.ndarray) -> np.ndarray:
+    """(N,) angle between each approach (grasp x) and straight down (-z), radians."""
+    return np.arccos(np.clip(-np.asarray(T_world_grasp)[:, 2, 0], -1.0, 1.0))
+
+
+def lowest_fingertip_z(T_world_grasp: np.ndarray, contact_width_m: np.ndarray | float) -> np.ndarray:
+    """(N,) world z of the lowest pad-tip corner when the pads reach the contact width.
+
+    The pad tips sit at grasp x = ``fingertip_x_m(contact_width)``, span |y| from w/2 to
+    w/2 + pad thickness and |z| up to half the pad height.
+    """
+    T = np.asarray(T_world_grasp, dtype=np.float64)
+    w = np.broadcast_to(np.asarray(contact_width_m, dtype=np.float64), (len(T),))
+    tip = fingertip_x_m(w)
+    return (
+        T[:, 2, 3]
+        + T[:, 2, 0] * tip
+        - np.abs(T[:, 2, 1]) * (0.5 * w + PAD_SIZE_M[1])
+        - np.abs(T[:, 2, 2]) * 0.5 * PAD_SIZE_M[2]
+    )
+
+
+def lift_to_clear_table(
+    T_world_grasp: np.ndarray, contact_width_m: np.ndarray | float, limits: ExecutionLimits
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move grasps back along their approach until the fingertips clear the table.
+
+    A grasp may move back by at most ``fingertip_x(contact) - pad_contact_margin_m`` (its
+    contacts, at grasp x = 0 before the move, must stay on the pads); it needs a downward
+    approach to rise at all.
+
+    Returns:
+        T: (N, 4, 4) the grasps, moved where needed (a copy).
+        ok: (N,) bool, the fingertips clear the table (after the move).
+    """
+    T = np.array(T_world_grasp, dtype=np.float64, copy=True)
+    w = np.broadcast_to(np.asarray(contact_width_m, dtype=np.float64), (len(T),))
+    deficit = limits.table_top_z + limits.table_clearance_m - lowest_fingertip_z(T, w)
+    rise_per_m = -T[:, 2, 0]  # height gained per metre moved back along -x
+    with np.errstate(divide="ignore", invalid="ignore"):
+        back = np.where(deficit > 0.0, deficit / rise_per_m, 0.0)
+    max_back = fingertip_x_m(w) - limits.pad_contact_margin_m
+    ok = (deficit <= 0.0) | ((rise_per_m > 1e-6) & (back <= max_back))
+    move = ok & (deficit > 0.0)
+    T[move, :3, 3] -= back[move, None] * T[move, :3, 0]
+    return T, ok
+
+
+def execution_mask(T_world_grasp: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
+    """(N,) bool, approach within the cone and centre within the workspace square."""
+    T = np.asarray(T_world_grasp, dtype=np.float64)
+    cone = angle_from_vertical(T) <= np.radians(limits.max_approach_deg) + 1e-9
+    offset = T[:, :2, 3] - np.asarray(limits.workspace_center_xy)
+    inside = np.all(np.abs(offset) <= limits.workspace_half_m, axis=1)
+    return cone & inside
+
+
+def table_free(T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits) -> np.ndarray:
+    """(N,) bool, no 2F-85 box reaches below the table top at the grasp width nor fully open."""
+    T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
+    no_hulls = HullSet.from_vertices([])
+    free = ~gripper_hull_collisions(T, width_m, no_hulls, limits.table_top_z).hits_table
+    free &= ~gripper_hull_collisions(
+        T, width_m, no_hulls, limits.table_top_z, opening_m=MAX_WIDTH_M
+    ).hits_table
+    return free

@@ -1,0 +1,170 @@
+"""Policies: a detector plus its settings, as TOML files in ``policies/``.
+
+A policy file::
+
+    name = "antipodal"                 # optional, defaults to the file stem
+    description = "one line for reports"
+    detector = "antipodal"             # a registered name, or "my_pkg.my_module:MyDetector"
+
+    [settings]                         # fields of the detector's Settings dataclass
+    max_grasps = 50
+    [settings.limits]                  # nested dataclasses are nested tables
+    max_approach_deg = 60.0
+
+The detector class is imported when the policy is loaded (so its settings are validated
+then, and a wrong field is a :class:`ConfigError` naming the file and ``settings.<field>``),
+never when this module is: registered classes are ``"module:Class"`` strings, so a
+torch-based detector costs nothing until a policy names it. A user's own class needs no
+change to the library: name it as ``"module:Class"`` (importable from ``sys.path``); it
+must satisfy :class:`hggd_sim.detectors.base.Detector` and, to take settings, declare
+them as a frozen dataclass in a ``Settings`` class attribute (see that module).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from hggd_sim.config import from_table, read_toml, to_table
+from hggd_sim.detectors.base import Detector
+from hggd_sim.errors import ConfigError
+from hggd_sim.paths import POLICIES_DIR
+
+#: Registered detectors: name -> "module:Class", imported only when used.
+DETECTORS: dict[str, str] = {
+    "antipodal": "hggd_sim.detectors.antipodal:AntipodalDetector",
+    "oracle": "hggd_sim.detectors.oracle:OracleDetector",
+    "random": "hggd_sim.detectors.random:RandomDetector",
+}
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A loaded policy.
+
+    Attributes:
+        name: the policy name (written into results).
+        detector: the detector reference, a registered name or ``"module:Class"``.
+        settings: an instance of the detector's ``Settings`` dataclass (None if it has none).
+        description: one line for reports.
+        source: the file it was loaded from ("" when built in code).
+    """
+
+    name: str
+    detector: str
+    settings: Any = None
+    description: str = ""
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class _PolicyFile:
+    name: str = ""
+    description: str = ""
+    detector: str = ""
+    settings: dict = field(default_factory=dict)
+
+
+def available_detectors() -> list[str]:
+    return sorted(DETECTORS)
+
+
+def available_policies() -> list[str]:
+    return sorted(p.stem for p in POLICIES_DIR.glob("*.toml"))
+
+
+def detector_class(ref: str, source: str = "<policy>") -> type:
+    """The class a detector reference names (imported now); ConfigError if it cannot be used."""
+    target = DETECTORS.get(ref, ref)
+    if ":" not in target:
+        raise ConfigError(
+            source,
+            "detector",
+            f"unknown detector '{ref}'; registered: {', '.join(available_detectors())}, "
+            "or give a class as 'module:Class'",
+        )
+    module_name, _, class_name = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(source, "detector", f"cannot import '{module_name}' ({exc})") from exc
+    cls = getattr(module, class_name, None)
+    if not isinstance(cls, type):
+        raise ConfigError(source, "detector", f"module '{module_name}' has no class '{class_name}'")
+    problems = []
+    if not isinstance(getattr(cls, "name", None), str):
+        problems.append("a class attribute 'name: str'")
+    if not isinstance(getattr(cls, "privileged", None), bool):
+        problems.append("a class attribute 'privileged: bool'")
+    if not callable(getattr(cls, "detect", None)):
+        problems.append("a method detect(obs, rng)")
+    if getattr(cls, "privileged", False) is True and not callable(getattr(cls, "bind_scene", None)):
+        problems.append("a method bind_scene(scene), as it is privileged")
+    settings_cls = getattr(cls, "Settings", None)
+    if settings_cls is not None and not dataclasses.is_dataclass(settings_cls):
+        problems.append("'Settings' to be a dataclass")
+    if problems:
+        raise ConfigError(source, "detector", f"'{target}' is not a detector: it needs {'; '.join(problems)}")
+    return cls
+
+
+def policy_from_table(table: dict[str, Any], source: str, default_name: str = "") -> PolicySpec:
+    """A policy from a parsed TOML table; the detector is imported and its settings validated."""
+    spec = from_table(_PolicyFile, table, source)
+    if not spec.detector:
+        raise ConfigError(source, "detector", f"missing; registered: {', '.join(available_detectors())}")
+    cls = detector_class(spec.detector, source)
+    settings_cls = getattr(cls, "Settings", None)
+    if settings_cls is None:
+        if spec.settings:
+            raise ConfigError(
+                source, f"settings.{sorted(spec.settings)[0]}", f"'{spec.detector}' takes no settings"
+            )
+        settings = None
+    else:
+        settings = from_table(settings_cls, spec.settings, source, prefix="settings.")
+    name = spec.name or default_name or cls.name
+    return PolicySpec(name, spec.detector, settings, spec.description, source)
+
+
+def load_policy(name_or_path: str | Path) -> PolicySpec:
+    """Load ``policies/<name>.toml`` or a TOML file path."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = POLICIES_DIR / f"{name_or_path}.toml"
+        if not path.is_file():
+            raise ConfigError(
+                str(path),
+                "<file>",
+                f"no policy '{name_or_path}'; available: {', '.join(available_policies())}",
+            )
+    return policy_from_table(read_toml(path), str(path), default_name=path.stem)
+
+
+def make_detector(policy: PolicySpec) -> Detector:
+    """A new detector instance for ``policy``."""
+    cls = detector_class(policy.detector, policy.source or policy.name)
+    if getattr(cls, "Settings", None) is None:
+        return cls()
+    settings = policy.settings if policy.settings is not None else cls.Settings()
+    return cls(settings)
+
+
+def with_settings(policy: PolicySpec, **changes: Any) -> PolicySpec:
+    """The same policy with some top-level settings fields replaced (e.g. in tests and sweeps)."""
+    return replace(policy, settings=replace(policy.settings, **changes))
+
+
+def policy_settings_dict(policy: PolicySpec) -> dict[str, Any]:
+    """The resolved policy as JSON-able values, for a run's ``config.json``."""
+    settings = {} if policy.settings is None else to_table(policy.settings)
+    return {
+        "name": policy.name,
+        "detector": policy.detector,
+        "detector_class": DETECTORS.get(policy.detector, policy.detector),
+        "description": policy.description,
+        "settings": settings,
+    }
