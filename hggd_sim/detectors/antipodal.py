@@ -1,30 +1,34 @@
 """``antipodal``: a GPD-style geometric baseline that sees only the depth image.
 
-Steps (all vectorised; see :mod:`hggd_sim.detectors.cloud_candidates` for the geometry):
+Steps (all vectorised; the candidate geometry is in :mod:`hggd_sim.detectors.cloud_candidates`):
 
 1. the observed cloud: back-projected, cropped to the workspace above the table,
    voxelised, PCA normals facing the camera (:mod:`hggd_sim.detectors.cloud`);
-2. ``n_seeds`` contact points drawn at random (only those whose normal leaves an approach
-   within the execution cone possible); the closing axis runs along the seed's normal, and
-   ``n_approach`` approaches about it are spread ``approach_step_deg`` apart around the one
-   closest to straight down (with a random phase per seed);
-3. per candidate the points of the cloud in the jaws' sweep give the object's extent along
-   the closing axis (the run of points that starts at the seed, broken by a gap wider than
-   ``gap_m``): the grasp centre is its middle, ``depth_offset_m`` past the seed along the
-   approach; the width is the extent plus ``width_margin_m`` (at most 85 mm);
+2. ``n_seeds`` contact points drawn at random among the flat ones whose normal leaves an
+   approach within the execution cone; the closing axis runs along the seed's normal, and
+   ``n_approach`` approaches about it are spread ``approach_step_deg`` apart around the
+   one closest to straight down (with a random phase per seed);
+3. per candidate, the cloud points in the jaws' sweep give the object's top and its extent
+   along the closing axis: the centre is ``depth_offset_m`` below the top, midway along
+   the extent; the width is the extent plus ``width_margin_m`` (at most 85 mm);
 4. the antipodal quality ``clip(1.1 - mu, 0, 1)``, with mu the tangent of the worse of the
    two contact angles; each contact's angle is the mean angle between the closing axis
-   and the normals (facing that jaw) of the points at that end of the extent. A single view
-   never shows both sides of a convex object, so a far contact whose side faces away from
-   the camera counts as hidden: the quality is then ``hidden_far_weight`` times that of the
-   near contact alone. A far side facing the camera without points facing the jaw
-   (a slope, not a wall) gets 0;
-5. execution filters (:mod:`hggd_sim.detectors.filters`), the table, and HGGD's cloud
-   check (:func:`point_cloud_collisions` with the 2F-85's pads: fingers and the approach
-   corridor empty, at least ``min_points_between`` points between the jaws), at the grasp
-   width and fully open (the 2F-85 approaches open);
+   and the normals (facing that jaw) of the flat points at that end of the extent. A single
+   view never shows both sides of a convex object, so a far contact whose side faces away
+   from the camera counts as hidden: the quality is then ``hidden_far_weight`` times that
+   of the near contact alone. A far side facing the camera without points facing the jaw
+   (a slope, not a wall) gets 0. The quality is scaled by the pads' support;
+5. execution filters (:mod:`hggd_sim.detectors.filters`: approach cone, workspace,
+   fingertips above the table, moved back along the approach where needed; no gripper box
+   under the table), then HGGD's cloud check (:func:`point_cloud_collisions` with the
+   2F-85's pads: fingers and the approach corridor empty, at least ``min_points_between``
+   points between the jaws) at the grasp width; and, as the 2F-85 approaches fully open,
+   no cloud point inside its exact boxes open (:mod:`hggd_sim.detectors.gripper_cloud`:
+   the open links reach 74 mm out);
 6. ``score = quality + top_down_weight * cos(approach angle from vertical)``, NMS
    (:data:`DETECTOR_NMS`), the best ``max_grasps``.
+
+``rng`` (seed choice and approach phases) is its only source of randomness; RGB is unused.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from hggd_sim.detectors.filters import (
     lift_to_clear_table,
     table_free,
 )
+from hggd_sim.detectors.gripper_cloud import gripper_box_point_counts
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.collision import FingerBoxSpec, point_cloud_collisions
 from hggd_sim.grasp.grasps import Grasps
@@ -105,7 +110,7 @@ class AntipodalDetector:
         with timer.stage("collision"):
             spec = FingerBoxSpec.for_2f85()
             ok = point_cloud_collisions(T, width, cloud.points, spec).accepted(s.min_points_between)
-            ok[ok] = point_cloud_collisions(T[ok], MAX_WIDTH_M, cloud.points, spec).collision_free
+            ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, cloud.points, cloud.tree) == 0
             T, width, quality = T[ok], width[ok], quality[ok]
         with timer.stage("nms"):
             score = quality + s.top_down_weight * np.cos(angle_from_vertical(T))

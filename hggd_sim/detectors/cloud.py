@@ -10,6 +10,7 @@ removes the table plane: points less than ``min_height_m`` above the table top g
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -56,12 +57,14 @@ class ObservedCloud:
     Attributes:
         points: (M, 3) float64 world points, metres.
         normals: (M, 3) float64 unit normals, each facing the camera.
+        curvature: (M,) surface variation (see :class:`SurfaceEstimate`).
         camera_position: (3,) the camera centre in the world, metres.
         tree: a KD-tree over ``points``.
     """
 
     points: np.ndarray
     normals: np.ndarray
+    curvature: np.ndarray
     camera_position: np.ndarray
     tree: cKDTree
 
@@ -98,27 +101,42 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     return sums / counts[:, None]
 
 
+class SurfaceEstimate(NamedTuple):
+    """Result of :func:`estimate_normals`.
+
+    Attributes:
+        normals: (M, 3) unit normals, each facing the viewpoint.
+        curvature: (M,) surface variation lambda_0 / (lambda_0 + lambda_1 + lambda_2) of
+            the neighbourhood's covariance: 0 on a plane, up to 1/3; about 0.003 on the
+            curved objects here and 0.05-0.1 within a voxel of a box edge.
+    """
+
+    normals: np.ndarray
+    curvature: np.ndarray
+
+
 def estimate_normals(
     points: np.ndarray, viewpoint: np.ndarray, k: int = 16, tree: cKDTree | None = None
-) -> np.ndarray:
-    """(M, 3) unit normals by PCA over the k nearest neighbours, each facing ``viewpoint``.
+) -> SurfaceEstimate:
+    """Unit normals (and surface variation) by PCA over the k nearest neighbours.
 
     The normal is the eigenvector of the smallest eigenvalue of the neighbourhood's
     covariance, its sign chosen so that it points towards the viewpoint (the camera).
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
-        return np.zeros((0, 3))
+        return SurfaceEstimate(np.zeros((0, 3)), np.zeros(0))
     tree = cKDTree(points) if tree is None else tree
     k = min(k, len(points))
     _, idx = tree.query(points, k=k)
     nbrs = points[idx.reshape(len(points), k)]
     centred = nbrs - nbrs.mean(axis=1, keepdims=True)
     cov = np.einsum("mki,mkj->mij", centred, centred)
-    _, vecs = np.linalg.eigh(cov)
+    vals, vecs = np.linalg.eigh(cov)
     normals = vecs[:, :, 0]
     facing = np.einsum("mi,mi->m", normals, np.asarray(viewpoint, dtype=np.float64) - points)
-    return np.where(facing[:, None] < 0.0, -normals, normals)
+    curvature = np.clip(vals[:, 0], 0.0, None) / np.maximum(vals.sum(axis=1), 1e-30)
+    return SurfaceEstimate(np.where(facing[:, None] < 0.0, -normals, normals), curvature)
 
 
 def observed_cloud(obs: Observation, settings: CloudSettings, limits: ExecutionLimits) -> ObservedCloud:
@@ -126,5 +144,5 @@ def observed_cloud(obs: Observation, settings: CloudSettings, limits: ExecutionL
     points = voxel_downsample(cropped_world_points(obs, settings, limits), settings.voxel_m)
     camera = np.asarray(obs.T_world_camera[:3, 3], dtype=np.float64)
     tree = cKDTree(points)
-    normals = estimate_normals(points, camera, settings.normal_neighbors, tree)
-    return ObservedCloud(points, normals, camera, tree)
+    surface = estimate_normals(points, camera, settings.normal_neighbors, tree)
+    return ObservedCloud(points, surface.normals, surface.curvature, camera, tree)

@@ -1,20 +1,27 @@
 """Grasp candidates on an observed cloud: a closing axis along a seed's normal, the jaw profile.
 
-For a seed point p with camera-facing normal n, the grasp's closing axis is y = -n (into
-the object) and the approach x is perpendicular to it. In the seed frame (origin p, axes
-x, y, z = x cross y) the jaws sweep the slab |z| <= pad height / 2 and, along the approach,
-the pads' length ending at the open fingertips, with the grasp centre ``depth_offset_m``
-past the seed. The cloud points in that sweep with -gap/2 <= y <= max width, sorted by y,
-form runs separated by gaps wider than ``gap_m``; the first run (the one at the seed) is
-the object between the jaws. Its ends give the near and far contacts and its length the
-extent; the quality rule is in :mod:`hggd_sim.detectors.antipodal`. The far end counts as
-the object's boundary only where some of its points do not face the near jaw (a cap such
-as a box top seen to its far edge, or the far wall itself); a run made of the near surface
-alone (a curved or tilted wall seen face-on) says nothing about the object's thickness
-and is dropped.
+For a seed point p with camera-facing normal n (a flat spot: edges have no normal), the
+closing axis is y = -n (into the object) and the approach x is perpendicular to it. In
+the seed frame (origin p, axes x, y, z = x cross y) the jaws sweep the slab
+|z| <= pad height / 2. The cloud points in the slab with -gap/2 <= y <= max width, sorted
+by y, form runs separated by gaps wider than ``gap_m``; the first run (it holds the seed)
+is the object between the jaws. Two passes over those points:
 
-Shapes: S seeds, A approaches each, C = S * A candidates; pairs (seed, neighbour point)
-are flattened, so no Python loop runs per candidate.
+1. depth: over the slab from ``top_search_m`` above the seed to the fingertips, the
+   highest point of the first run (the smallest x) is the object's top between the jaws;
+   the grasp centre goes ``depth_offset_m`` below it (so a seed low on a tall side still
+   gives a grasp near the top, where the palm stays clear);
+2. profile: the points beside the pads at that depth (x within the pads' length behind
+   the open fingertips); their first run's ends are the near and far contacts and its
+   length the extent. The far end counts as the object's boundary only where some of its
+   points do not face the near jaw (a cap such as a box top seen to its far edge, or the
+   far wall itself); a run made of the near surface alone (a curved or tilted wall seen
+   face-on) says nothing about the object's thickness and is dropped.
+
+The quality rule is in :mod:`hggd_sim.detectors.antipodal`; it is scaled by the support,
+the share of PAD_BINS bands across the pads' height that hold object points (a pad half
+over an edge gets half). Shapes: S seeds, A approaches each, C = S * A candidates; (seed,
+neighbour point) pairs are flattened, so no Python loop runs per candidate.
 """
 
 from __future__ import annotations
@@ -52,6 +59,8 @@ class CandidateSettings:
         gap_m: a gap along the closing axis wider than this ends the object.
         contact_band_m: points within this of an end of the extent are its contact.
         facing_cos: a point faces a jaw when cos(normal, towards that jaw) exceeds this.
+        max_curvature: seeds and contact points must be flatter than this surface variation
+            (see :class:`hggd_sim.detectors.cloud.SurfaceEstimate`): edges have no normal.
         min_extent_m: thinner extents (one surface seen, nothing behind) are dropped.
         hidden_far_weight: quality factor when the far contact is hidden from the camera.
     """
@@ -65,6 +74,7 @@ class CandidateSettings:
     gap_m: float = 0.01
     contact_band_m: float = 0.004
     facing_cos: float = 0.25
+    max_curvature: float = 0.02
     min_extent_m: float = 0.005
     hidden_far_weight: float = 0.6
 
@@ -119,7 +129,9 @@ def cloud_candidates(
     s = settings
     empty = CloudCandidates(np.zeros((0, 4, 4)), np.zeros(0), np.zeros(0), np.zeros(0))
     # Seeds whose normal allows an approach within the cone: arcsin(|n_z|) <= the cone.
-    eligible = np.flatnonzero(np.abs(cloud.normals[:, 2]) <= np.sin(np.radians(limits.max_approach_deg)))
+    # ... and flat enough for their normal to mean something (no edges).
+    cone_ok = np.abs(cloud.normals[:, 2]) <= np.sin(np.radians(limits.max_approach_deg))
+    eligible = np.flatnonzero(cone_ok & (cloud.curvature <= s.max_curvature))
     if len(eligible) == 0:
         return empty
     seeds = rng.choice(eligible, size=min(s.n_seeds, len(eligible)), replace=False)
@@ -180,9 +192,10 @@ def cloud_candidates(
 
     # Contact quality at each end: mean angle to the normals that face that jaw.
     dot = np.einsum("pi,pi->p", cloud.normals[pt], y_c[cand])
-    near_pts = (qy <= y_near[cand] + s.contact_band_m) & (-dot > s.facing_cos)
+    flat = cloud.curvature[pt] <= s.max_curvature
+    near_pts = (qy <= y_near[cand] + s.contact_band_m) & (-dot > s.facing_cos) & flat
     far_band = qy >= y_far[cand] - s.contact_band_m
-    far_pts = far_band & (dot > s.facing_cos)
+    far_pts = far_band & (dot > s.facing_cos) & flat
     # The far end is a boundary only if some of its points do not face the near jaw:
     # otherwise the extent is just the thickness of the near surface in the sweep.
     boundary = np.bincount(cand[far_band & (-dot <= s.facing_cos)], minlength=n_cand) >= MIN_BOUNDARY_POINTS
