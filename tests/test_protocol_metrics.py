@@ -148,6 +148,7 @@ def test_summary_by_hand(run_files, tmp_path):
         },
         "end_reasons": {
             "cleared": 1,
+            "emptied": 0,
             "no_grasp": 1,
             "max_attempts": 0,
             "consecutive_failures": 1,

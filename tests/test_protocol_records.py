@@ -167,7 +167,7 @@ def test_numpy_scalars_are_stored_as_plain_json():
     [
         (dict(cleared=True), "cleared"),
         (dict(end_reason="cleared"), "cleared"),
-        (dict(end_reason="timeout"), "valid: cleared, no_grasp"),
+        (dict(end_reason="timeout"), "valid: cleared, emptied, no_grasp"),
         (dict(objects_removed=5), "exceeds num_objects"),
         (dict(cleared=1), "bool"),
     ],
