@@ -73,8 +73,12 @@ def test_attempt_json_has_the_documented_keys():
         "perception_s": 0.125,
         "planning_s": 0.0625,
         "execution_s": 3.5,
+        "detail": "",
     }
     assert "\n" not in make_attempt().to_json()
+    # Rows written before the detail field existed still read.
+    del data["detail"]
+    assert AttemptRecord.from_dict(data).detail == ""
 
 
 def test_attempt_round_trip_is_exact():

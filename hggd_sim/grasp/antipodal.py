@@ -168,7 +168,9 @@ def sample_antipodal_grasps(
     """Sample collision-free antipodal grasps on one object.
 
     Steps: sample surface points with their face normals; cast a ray from each along the
-    inward normal to the first surface it leaves through (the opposite contact); keep pairs
+    inward normal to the first surface it leaves through (the opposite contact), and also
+    take the farthest surface on that line within the opening (enclosing a cup or a ring
+    whole, where the first exit is only the inner wall); keep pairs
     with both friction-cone angles within ``friction_mu`` and a distance within the
     opening; around each pair's closing line place ``n_approach`` grasps at the contact
     midpoint; drop those whose 2F-85 boxes (at the grasp width, and fully open if
@@ -193,6 +195,19 @@ def sample_antipodal_grasps(
     dist = hits.t + _SURFACE_EPS_M
     ok = hits.hit & (dist >= config.min_contact_distance_m) & (dist <= config.max_width_m)
     p, q, n_p, n_q, dist = points[ok], hits.point[ok], normals[ok], hits.normal[ok], dist[ok]
+    # Enclosing pairs: the farthest surface along the same line within the opening, found by
+    # casting back from beyond it. Across a cup or a ring the first exit is the inner wall;
+    # the far outer wall gives the grasp around the whole object.
+    reach = config.max_width_m
+    back = caster.first_hits(points - reach * normals, normals, reach - _SURFACE_EPS_M)
+    far = back.hit & (reach - back.t > hits.t + _SURFACE_EPS_M + config.min_contact_distance_m)
+    far_dist = reach - back.t
+    if far.any():
+        p = np.concatenate([p, points[far]])
+        q = np.concatenate([q, back.point[far]])
+        n_p = np.concatenate([n_p, normals[far]])
+        n_q = np.concatenate([n_q, back.normal[far]])
+        dist = np.concatenate([dist, far_dist[far]])
     closing = (q - p) / np.linalg.norm(q - p, axis=1, keepdims=True)
     # Closing y points from p to q: the +y pad meets q, the -y pad meets p.
     mu = mu_min_from_normals(closing, n_q, n_p)

@@ -152,6 +152,7 @@ def run_episode(
                     perception_s=perception_s,
                     planning_s=result.planning_s if outcome != Outcome.NO_GRASP else None,
                     execution_s=result.execution_s if result.execution_s > 0 else None,
+                    detail=result.detail,
                 )
                 on_attempt(record)
                 attempt += 1

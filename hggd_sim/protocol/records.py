@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from enum import Enum
 from typing import Any
 
@@ -82,7 +82,7 @@ class ChosenGrasp:
 
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> ChosenGrasp:
-        _check_keys("grasp", data, {"T_world_grasp", "width_m", "score"})
+        _check_keys("grasp", data, fields(ChosenGrasp))
         return ChosenGrasp(data["T_world_grasp"], data["width_m"], data["score"])
 
 
@@ -103,6 +103,7 @@ class AttemptRecord:
         perception_s: wall seconds of rendering + detection.
         planning_s: wall seconds of motion planning; None when no planning ran.
         execution_s: wall seconds of simulated execution; None when nothing was executed.
+        detail: why, in words: the failed IK waypoint, the contact pair of a collision, ...
     """
 
     episode: int
@@ -116,8 +117,10 @@ class AttemptRecord:
     perception_s: float
     planning_s: float | None
     execution_s: float | None
+    detail: str = ""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "detail", str(self.detail))
         for name in ("episode", "episode_seed", "attempt"):
             object.__setattr__(self, name, _nonneg_int(name, getattr(self, name)))
         try:
@@ -153,7 +156,7 @@ class AttemptRecord:
 
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> AttemptRecord:
-        _check_keys("attempt", data, {f.name for f in fields(AttemptRecord)})
+        _check_keys("attempt", data, fields(AttemptRecord))
         values = dict(data)
         try:
             if values["grasp"] is not None:
@@ -232,7 +235,7 @@ class EpisodeRecord:
 
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> EpisodeRecord:
-        _check_keys("episode", data, {f.name for f in fields(EpisodeRecord)})
+        _check_keys("episode", data, fields(EpisodeRecord))
         try:
             return EpisodeRecord(**data)
         except (TypeError, ValueError) as e:
@@ -260,9 +263,11 @@ def _loads(kind: str, line: str) -> Mapping[str, Any]:
     return data
 
 
-def _check_keys(kind: str, data: Mapping[str, Any], expected: set[str]) -> None:
-    missing = sorted(expected - set(data))
-    unknown = sorted(set(data) - expected)
+def _check_keys(kind: str, data: Mapping[str, Any], expected) -> None:
+    """Every field without a default must be present, and no other key."""
+    required = {f.name for f in expected if f.default is MISSING and f.default_factory is MISSING}
+    missing = sorted(required - set(data))
+    unknown = sorted(set(data) - {f.name for f in expected})
     if missing or unknown:
         raise RecordError(f"{kind}: missing fields {missing}, unknown fields {unknown}")
 
