@@ -35,6 +35,18 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(str(path), "<file>", f"is not valid TOML ({exc})") from exc
 
 
+def spec_path(name_or_path: str | Path, folder: Path, kind: str) -> Path:
+    """A ``.toml`` path as given, or ``folder/<name>.toml`` for a bare name (which must exist)."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml":
+        return path
+    path = folder / f"{name_or_path}.toml"
+    if not path.is_file():
+        available = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
+        raise ConfigError(str(path), "<file>", f"no {kind} '{name_or_path}'; available: {available}")
+    return path
+
+
 def _coerce(value: Any, hint: Any, source: str, field: str) -> Any:
     origin = typing.get_origin(hint)
     if dataclasses.is_dataclass(hint):

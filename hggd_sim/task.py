@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from hggd_sim.config import from_table, read_toml
+from hggd_sim.config import from_table, read_toml, spec_path
 from hggd_sim.errors import ConfigError
 from hggd_sim.paths import TASKS_DIR
 from hggd_sim.scene.recipe import SceneRecipe
@@ -64,15 +64,7 @@ def available_tasks() -> list[str]:
 
 def load_task(name_or_path: str | Path) -> TaskSpec:
     """Load ``tasks/<name>.toml`` or a TOML file path."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = TASKS_DIR / f"{name_or_path}.toml"
-        if not path.is_file():
-            raise ConfigError(
-                str(path),
-                "<file>",
-                f"no task '{name_or_path}'; available: {', '.join(available_tasks())}",
-            )
+    path = spec_path(name_or_path, TASKS_DIR, "task")
     table = read_toml(path)
     table.setdefault("name", path.stem)
     return replace(from_table(TaskSpec, table, str(path)), source=str(path))

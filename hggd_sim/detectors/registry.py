@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from hggd_sim.config import from_table, read_toml, to_table
+from hggd_sim.config import from_table, read_toml, spec_path, to_table
 from hggd_sim.detectors.base import Detector
 from hggd_sim.errors import ConfigError
 from hggd_sim.paths import POLICIES_DIR
@@ -132,15 +132,7 @@ def policy_from_table(table: dict[str, Any], source: str, default_name: str = ""
 
 def load_policy(name_or_path: str | Path) -> PolicySpec:
     """Load ``policies/<name>.toml`` or a TOML file path."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = POLICIES_DIR / f"{name_or_path}.toml"
-        if not path.is_file():
-            raise ConfigError(
-                str(path),
-                "<file>",
-                f"no policy '{name_or_path}'; available: {', '.join(available_policies())}",
-            )
+    path = spec_path(name_or_path, POLICIES_DIR, "policy")
     return policy_from_table(read_toml(path), str(path), default_name=path.stem)
 
 
