@@ -112,6 +112,34 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return cmd_run(args)
 
 
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from hggd_sim.labels.dataset import TEST_OBJECTS, DatasetSpec, generate_dataset
+
+    objects = args.objects or (TEST_OBJECTS if args.split == "test" else "ycb-train,procedural")
+    spec = DatasetSpec(objects, args.scenes, args.views, args.seed, args.split)
+    report = generate_dataset(spec, Path(args.out), workers=args.workers, progress=not args.quiet)
+    print(
+        f"{args.out}: {report.generated} scenes generated, {report.skipped} already done, "
+        f"{report.total_s:.1f} s; card in {Path(args.out) / 'dataset.json'}"
+    )
+    return 0
+
+
+def cmd_eval_offline(args: argparse.Namespace) -> int:
+    from hggd_sim.labels.evaluate import evaluate_offline
+
+    report = evaluate_offline(Path(args.data), args.split, args.policy, seed=args.seed)
+    if args.json:
+        print(json.dumps(report.to_json(), indent=2))
+        return 0
+    m = report.metrics
+    print(f"{args.policy} on {args.data} [{args.split}], {report.views} views, {m.n_labels} labels:")
+    print(f"  CR {m.cr:.3f}   CFR {m.cfr:.3f}   AS {m.as_:.3f}   ({m.n_predictions} predictions)")
+    for k, c in zip(report.ks, report.curves, strict=True):
+        print(f"  top-{k:<4d} CR {c.cr:.3f}  CFR {c.cfr:.3f}  AS {c.as_:.3f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hggd-sim", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
@@ -159,6 +187,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", default="ycb")
     p.add_argument("--excluded", action="store_true", help="list the excluded YCB objects and why")
     p.set_defaults(func=cmd_objects)
+
+    p = sub.add_parser("dataset", help="generate a labelled grasp dataset (scenes, views, labels.npz)")
+    p.add_argument("--objects", help="object sets (default ycb-train,procedural; ycb-test for --split test)")
+    p.add_argument("--scenes", type=int, default=10)
+    p.add_argument("--views", type=int, default=4, help="camera views per scene")
+    p.add_argument("--out", required=True)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--split", choices=["train", "test"], default="train", help="train (with val) or test")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_dataset)
+
+    p = sub.add_parser("eval-offline", help="CR, CFR and AS of a policy on a dataset split")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--split", default="test", help="train, val or test")
+    p.add_argument("--policy", default=DEMO_POLICY, help="policy name (policies/*.toml) or a .toml path")
+    p.add_argument("--seed", type=int, default=0, help="seed of the detector's rng")
+    p.add_argument("--json", action="store_true", help="print a JSON object with cr, cfr, as")
+    p.set_defaults(func=cmd_eval_offline)
     return parser
 
 

@@ -6,7 +6,8 @@ hulls, poses, ``active``), never the image. Per detect call:
 1. object-frame grasps of every active object, from
    :func:`hggd_sim.grasp.antipodal.sample_antipodal_grasps` (collision-free against the
    object's own hulls, also fully open). They are sampled once per (mesh hash, hull hash,
-   sampling settings, ``sample_seed``) and kept in memory for the process, drawn from
+   sampling settings, ``sample_seed``) and cached in memory and on disk
+   (:mod:`hggd_sim.labels.object_grasps`), drawn from
    ``SeedSequence([sample_seed, <hash>])``, so a cache hit gives the same grasps as a miss;
 2. moved by the true object pose; kept if the approach is within the execution cone and
    the centre in the workspace (:mod:`hggd_sim.detectors.filters`); moved back along the
@@ -29,7 +30,6 @@ The ``rng`` passed to ``detect`` is not used: the result is a function of the sc
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -43,21 +43,18 @@ from hggd_sim.detectors.filters import (
     lift_to_clear_table,
 )
 from hggd_sim.errors import ConfigError
-from hggd_sim.grasp.antipodal import AntipodalConfig, sample_antipodal_grasps
+from hggd_sim.grasp.antipodal import AntipodalConfig
 from hggd_sim.grasp.collision import gripper_hull_collisions
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.gripper import MAX_WIDTH_M
 from hggd_sim.grasp.hulls import HullSet
 from hggd_sim.grasp.nms import DETECTOR_NMS, NmsThresholds, grasp_nms
+from hggd_sim.labels.object_grasps import clear_object_grasp_cache, object_grasps  # noqa: F401
 from hggd_sim.render.observation import Observation
 
 if TYPE_CHECKING:
-    from hggd_sim.objects.library import SimObject
     from hggd_sim.scene.scene import Scene
 
-#: Object-frame grasps per (mesh hash, hull hash, sampling config, seed); process-wide.
-_OBJECT_GRASPS: dict[tuple, Grasps] = {}
-_CACHE_LIMIT = 512
 #: Near-duplicates dropped per object before the best candidates are collision-checked,
 #: so that those spread over the object instead of crowding its best spot.
 _NEAR_DUPLICATES = NmsThresholds(0.01, float(np.radians(15.0)))
@@ -92,33 +89,6 @@ class OracleSettings:
             raise ConfigError("", "max_grasps", "must be at least 1")
         if not 0.0 < self.sampling.max_width_m <= MAX_WIDTH_M:
             raise ConfigError("", "sampling.max_width_m", f"must be in (0, {MAX_WIDTH_M}]")
-
-
-def _hulls_digest(obj: SimObject) -> str:
-    h = hashlib.sha256()
-    for hull in obj.hulls:
-        h.update(np.ascontiguousarray(hull, dtype=np.float64).tobytes())
-    return h.hexdigest()
-
-
-def object_grasps(obj: SimObject, config: AntipodalConfig, sample_seed: int) -> Grasps:
-    """Antipodal grasps of one object in its own frame, best first (cached in memory)."""
-    key = (obj.mesh.content_hash, _hulls_digest(obj), config, sample_seed)
-    cached = _OBJECT_GRASPS.get(key)
-    if cached is None:
-        entropy = int(obj.mesh.content_hash[:16], 16)
-        rng = np.random.default_rng(np.random.SeedSequence([sample_seed, entropy]))
-        hulls = HullSet.from_vertices(obj.hulls)
-        cached = sample_antipodal_grasps(obj.mesh.trimesh(), hulls, rng, config).grasps
-        if len(_OBJECT_GRASPS) >= _CACHE_LIMIT:
-            _OBJECT_GRASPS.pop(next(iter(_OBJECT_GRASPS)))
-        _OBJECT_GRASPS[key] = cached
-    return cached
-
-
-def clear_object_grasp_cache() -> None:
-    """Forget every cached object-frame grasp set."""
-    _OBJECT_GRASPS.clear()
 
 
 class OracleDetector:
@@ -180,6 +150,10 @@ class OracleDetector:
         free = gripper_hull_collisions(grasps.T_world_grasp, grasps.width_m, hulls, table).collision_free
         idx = np.flatnonzero(free)
         free[idx] = gripper_hull_collisions(
-            grasps.T_world_grasp[idx], grasps.width_m[idx], hulls, table, opening_m=MAX_WIDTH_M
+            grasps.T_world_grasp[idx],
+            grasps.width_m[idx],
+            hulls,
+            table,
+            opening_m=MAX_WIDTH_M,
         ).collision_free
         return free

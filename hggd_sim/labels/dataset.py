@@ -1,0 +1,251 @@
+"""The grasp dataset: seeded scenes, random views, per-view labels, resumable.
+
+Layout of ``DIR`` (DESIGN.md, "Files on disk")::
+
+    dataset.json                      the card: counts, objects, seeds, parameters, time
+    scenes/<id>/scene.json            scene.to_json() + id, split, layout, scene_seed, labels
+    scenes/<id>/view_XX/rgb.png       (H, W, 3) colour
+    scenes/<id>/view_XX/depth.npy     (H, W) float32 metres, 0 invalid
+    scenes/<id>/view_XX/camera.json   K, T_world_camera (OpenCV axes)
+    scenes/<id>/view_XX/labels.npz    the view's labels (:mod:`hggd_sim.labels.view_labels`)
+    scenes/<id>/done.json             written last, atomically: the scene is finished
+
+Scene ``k`` (id ``f"{k:05d}"``) uses the ``pile`` task for even k and ``packed`` for odd
+k, with the dataset's objects and seed ``SeedSequence([seed, k])``; its views come from
+``SeedSequence([seed, k, 1])``. Splits: with ``split="train"`` every ``val_every``-th scene
+(k % val_every == val_every - 1) is ``val``, the rest ``train``; ``split="test"`` uses only
+``ycb-test`` objects and marks every scene ``test``. A train split refuses any object of
+``ycb-test`` (also through ``ycb``, which holds them).
+
+Resume: a scene with ``done.json`` is never redone; a scene folder without it is removed
+and generated again.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from hggd_sim.errors import ConfigError
+from hggd_sim.labels.scene_labels import SceneLabelConfig, scene_labels
+from hggd_sim.labels.view_labels import ViewLabelConfig, view_labels, write_view_labels
+from hggd_sim.labels.views import ViewSampler, set_camera_pose
+
+TEST_OBJECTS = "ycb-test"
+LAYOUTS = ("pile", "packed")
+DONE = "done.json"
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """What to generate.
+
+    Attributes:
+        objects: object-set spec (``ycb-train,procedural``; forced to ``ycb-test`` for test).
+        scenes: number of scenes.
+        views: camera views per scene.
+        seed: the dataset seed.
+        split: ``train`` (train + val scenes) or ``test`` (ycb-test objects only).
+        val_every: every n-th scene of a train split is a val scene.
+        views_sampler: the random viewpoint ranges.
+        labels: scene-label settings; view: per-view visibility settings.
+    """
+
+    objects: str = "ycb-train,procedural"
+    scenes: int = 10
+    views: int = 4
+    seed: int = 0
+    split: Literal["train", "test"] = "train"
+    val_every: int = 10
+    views_sampler: ViewSampler = field(default_factory=ViewSampler)
+    labels: SceneLabelConfig = field(default_factory=SceneLabelConfig)
+    view: ViewLabelConfig = field(default_factory=ViewLabelConfig)
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the bad field (also the train/test object separation)."""
+        from hggd_sim.objects.sets import resolve_objects
+
+        if self.scenes < 1 or self.views < 1:
+            raise ConfigError("", "scenes" if self.scenes < 1 else "views", "must be at least 1")
+        if self.val_every < 2:
+            raise ConfigError("", "val_every", f"must be at least 2, got {self.val_every}")
+        if self.split not in ("train", "test"):
+            raise ConfigError("", "split", f"must be 'train' or 'test', got '{self.split}'")
+        if self.split == "test":
+            if self.objects != TEST_OBJECTS:
+                raise ConfigError(
+                    "", "objects", f"a test split uses only '{TEST_OBJECTS}', got '{self.objects}'"
+                )
+            return
+        test_names = {s.name for s in resolve_objects(TEST_OBJECTS)}
+        leaked = sorted({s.name for s in resolve_objects(self.objects)} & test_names)
+        if leaked:
+            raise ConfigError(
+                "",
+                "objects",
+                f"'{self.objects}' holds {len(leaked)} {TEST_OBJECTS} objects ({', '.join(leaked[:3])}, ...);"
+                " a train split must not: use ycb-train (and e.g. procedural)",
+            )
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def scene_id(k: int) -> str:
+    return f"{k:05d}"
+
+
+def scene_split(spec: DatasetSpec, k: int) -> str:
+    if spec.split == "test":
+        return "test"
+    return "val" if k % spec.val_every == spec.val_every - 1 else "train"
+
+
+def scene_seed(seed: int, k: int) -> int:
+    """The build_scene seed of scene k."""
+    return int(np.random.SeedSequence([seed, k]).generate_state(1)[0])
+
+
+def scene_task(spec_objects: str, k: int):
+    """The task (pile for even k, packed for odd k) with the dataset's objects."""
+    from hggd_sim.task import load_task
+
+    return load_task(LAYOUTS[k % 2]).with_objects(spec_objects)
+
+
+def is_done(scene_dir: Path) -> bool:
+    return (scene_dir / DONE).is_file()
+
+
+def generate_scene(spec: DatasetSpec, k: int, out: Path) -> dict:
+    """Build scene k, label it, render and label its views; returns its summary row."""
+    from hggd_sim.render.observer import Observer
+    from hggd_sim.scene.generate import build_scene
+    from hggd_sim.scene.io import write_json, write_observation
+
+    t0 = time.perf_counter()
+    scene_dir = Path(out) / "scenes" / scene_id(k)
+    if scene_dir.exists():
+        shutil.rmtree(scene_dir)  # unfinished: start it over
+    task = scene_task(spec.objects, k)
+    seed = scene_seed(spec.seed, k)
+    scene = build_scene(task.scene, seed)
+    labels = scene_labels(scene, spec.labels)
+    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, k, 1]))
+    view_counts = []
+    with Observer(scene) as observer:
+        for j in range(spec.views):
+            set_camera_pose(scene.model, scene.data, spec.views_sampler.sample(rng))
+            obs = observer.observe(rng)
+            view_dir = scene_dir / f"view_{j:02d}"
+            write_observation(view_dir, obs)
+            found = view_labels(labels, obs.K, obs.T_world_camera, obs.depth_m, spec.view)
+            write_view_labels(view_dir / "labels.npz", found)
+            view_counts.append(len(found))
+    meta = scene.to_json()
+    meta.update(
+        id=scene_id(k),
+        index=k,
+        split=scene_split(spec, k),
+        task=task.name,
+        scene_seed=seed,
+        dataset_seed=spec.seed,
+        objects_spec=spec.objects,
+        n_scene_labels=len(labels),
+        view_labels=view_counts,
+    )
+    write_json(scene_dir / "scene.json", meta)
+    row = {"id": scene_id(k), "split": meta["split"], "labels": len(labels), "views": view_counts}
+    row["seconds"] = time.perf_counter() - t0
+    write_json(scene_dir / DONE, row)
+    return row
+
+
+def _generate_in_worker(spec: DatasetSpec, k: int, out: str) -> dict:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    return generate_scene(spec, k, Path(out))
+
+
+@dataclass(frozen=True)
+class DatasetReport:
+    """Attributes: generated (this run), skipped (already done), total_s (this run)."""
+
+    generated: int
+    skipped: int
+    total_s: float
+
+
+def generate_dataset(spec: DatasetSpec, out: Path, workers: int = 1, progress: bool = True) -> DatasetReport:
+    """Generate (or resume) a dataset in ``out`` and write its card ``dataset.json``."""
+    from tqdm import tqdm
+
+    from hggd_sim.scene.io import write_json
+
+    spec.validate()
+    out = Path(out)
+    (out / "scenes").mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    todo = [k for k in range(spec.scenes) if not is_done(out / "scenes" / scene_id(k))]
+    bar = tqdm(
+        total=spec.scenes, initial=spec.scenes - len(todo), desc="scenes", unit="scene", disable=not progress
+    )
+    if workers <= 1:
+        for k in todo:
+            generate_scene(spec, k, out)
+            bar.update(1)
+    else:  # EGL contexts do not survive a fork: start workers fresh
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(_generate_in_worker, spec, k, str(out)) for k in todo]
+            for future in as_completed(futures):
+                future.result()
+                bar.update(1)
+    bar.close()
+    elapsed = time.perf_counter() - t0
+    write_json(out / "dataset.json", dataset_card(spec, out, elapsed))
+    return DatasetReport(len(todo), spec.scenes - len(todo), elapsed)
+
+
+def dataset_card(spec: DatasetSpec, out: Path, elapsed_s: float) -> dict:
+    """The card: counts per split, objects used, seeds, parameters, generation time."""
+    from hggd_sim.objects.sets import resolve_objects
+
+    rows = [json.loads((out / "scenes" / scene_id(k) / DONE).read_text()) for k in range(spec.scenes)]
+    splits: dict[str, dict[str, int]] = {}
+    for row in rows:
+        s = splits.setdefault(row["split"], {"scenes": 0, "views": 0, "view_labels": 0})
+        s["scenes"] += 1
+        s["views"] += len(row["views"])
+        s["view_labels"] += int(sum(row["views"]))
+    return {
+        "format": "hggd-sim dataset v1",
+        "spec": spec.to_json(),
+        "objects": sorted(s.name for s in resolve_objects(spec.objects)),
+        "scene_seeds": {scene_id(k): scene_seed(spec.seed, k) for k in range(spec.scenes)},
+        "splits": dict(sorted(splits.items())),
+        "scenes": spec.scenes,
+        "views": spec.scenes * spec.views,
+        "scene_labels_mean": float(np.mean([r["labels"] for r in rows])),
+        "generation_s_last_run": elapsed_s,
+        "generation_s_sum_of_scenes": float(sum(r["seconds"] for r in rows)),
+    }
+
+
+def scene_dirs(out: Path, split: str | None = None) -> list[Path]:
+    """Finished scene folders of a dataset (sorted), optionally of one split."""
+    found = []
+    for d in sorted((Path(out) / "scenes").iterdir()):
+        if is_done(d) and (split is None or json.loads((d / DONE).read_text())["split"] == split):
+            found.append(d)
+    return found

@@ -1,0 +1,112 @@
+"""Offline evaluation of a detector on a dataset split: CR, CFR and AS per view, pooled.
+
+For each finished scene of the split the scene is rebuilt from its recorded task and
+``scene_seed`` (``build_scene``), and every object is put back at the pose recorded in
+``scene.json`` (so the judged geometry is exactly the labelled one even if the physics
+differed on this machine; the object names must match, else the scene is an error). Each
+view's ``rgb.png``, ``depth.npy`` and ``camera.json`` make the observation; a privileged
+detector is bound to the rebuilt scene (with the view's camera), the others get the
+observation without segmentation. The detector's rng for view j of scene k is
+``SeedSequence([seed, k, j])``. Labels are the view's ``labels.npz`` decoded with its
+camera and depth.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import mujoco
+import numpy as np
+
+from hggd_sim.errors import HggdSimError
+from hggd_sim.labels.dataset import scene_dirs, scene_task
+from hggd_sim.labels.metrics import (
+    OfflineMetrics,
+    PredictionJudgement,
+    SceneGeometry,
+    judge,
+    metric_curves,
+    pooled,
+)
+from hggd_sim.labels.view_labels import read_view_labels
+from hggd_sim.labels.views import set_camera_pose
+from hggd_sim.render.observation import Observation
+from hggd_sim.scene.io import read_camera
+
+CURVE_KS = (1, 5, 10, 20, 50, 100)
+
+
+@dataclass(frozen=True)
+class OfflineReport:
+    """Attributes: metrics (all predictions), curves (pooled at each k of ``ks``), ks, views."""
+
+    metrics: OfflineMetrics
+    curves: list[OfflineMetrics]
+    ks: tuple[int, ...]
+    views: int
+
+    def to_json(self) -> dict:
+        out = self.metrics.to_json()
+        out["views"] = self.views
+        out["curves"] = [{"k": k, **m.to_json()} for k, m in zip(self.ks, self.curves, strict=True)]
+        return out
+
+
+def read_observation(view_dir: Path) -> Observation:
+    """The observation stored in a view folder (no segmentation)."""
+    K, T, _, _ = read_camera(view_dir / "camera.json")
+    bgr = cv2.imread(str(view_dir / "rgb.png"), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise HggdSimError(f"{view_dir / 'rgb.png'}: unreadable")
+    depth = np.load(view_dir / "depth.npy").astype(np.float32)
+    return Observation(np.ascontiguousarray(bgr[..., ::-1]), depth, K, T)
+
+
+def restore_scene(scene_dir: Path):
+    """The scene of a dataset folder, rebuilt and put at its recorded object poses."""
+    from hggd_sim.scene.generate import build_scene
+
+    meta = json.loads((scene_dir / "scene.json").read_text())
+    task = scene_task(meta["objects_spec"], int(meta["index"]))
+    scene = build_scene(task.scene, int(meta["scene_seed"]))
+    recorded = [o["name"] for o in meta["objects"]]
+    if [o.name for o in scene.objects] != recorded:
+        raise HggdSimError(f"{scene_dir}: rebuilt scene has other objects than scene.json ({recorded})")
+    for i, o in enumerate(meta["objects"]):
+        adr = scene.model.joint(f"object_{i:02d}/free").qposadr[0]
+        scene.data.qpos[adr : adr + 3] = o["position_m"]
+        scene.data.qpos[adr + 3 : adr + 7] = o["quat_wxyz"]
+        scene.active[i] = bool(o["active"])
+    scene.data.qvel[:] = 0.0
+    mujoco.mj_forward(scene.model, scene.data)
+    return scene
+
+
+def evaluate_offline(
+    data_dir: Path, split: str, policy_name: str, seed: int = 0, ks: tuple[int, ...] = CURVE_KS
+) -> OfflineReport:
+    """Run the policy's detector on every view of the split and pool CR, CFR and AS."""
+    from hggd_sim.detectors.registry import load_policy, make_detector
+
+    detector = make_detector(load_policy(policy_name))
+    dirs = scene_dirs(Path(data_dir), split)
+    if not dirs:
+        raise HggdSimError(f"{data_dir}: no finished scenes in split '{split}'")
+    judgements: list[PredictionJudgement] = []
+    for scene_dir in dirs:
+        scene = restore_scene(scene_dir)
+        k = int(json.loads((scene_dir / "scene.json").read_text())["index"])
+        geometry = SceneGeometry.from_scene(scene)
+        if detector.privileged:
+            detector.bind_scene(scene)
+        for j, view_dir in enumerate(sorted(scene_dir.glob("view_*"))):
+            obs = read_observation(view_dir)
+            set_camera_pose(scene.model, scene.data, obs.T_world_camera)
+            labels = read_view_labels(view_dir / "labels.npz").decode(obs.K, obs.T_world_camera, obs.depth_m)
+            rng = np.random.default_rng(np.random.SeedSequence([seed, k, j]))
+            predictions = detector.detect(obs, rng)
+            judgements.append(judge(labels, predictions, geometry))
+    return OfflineReport(pooled(judgements), metric_curves(judgements, ks), tuple(ks), len(judgements))

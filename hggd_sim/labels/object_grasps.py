@@ -1,0 +1,156 @@
+"""Dense object-level antipodal grasps, cached on disk per object.
+
+Each object's grasps come from :func:`hggd_sim.grasp.antipodal.sample_antipodal_grasps`
+in the object's own frame (collision-free against its own hulls, at the grasp width and
+fully open), scored by the force-closure quality ``clip(1.1 - mu_min, 0, 1)``, best first.
+The sampler is seeded from ``SeedSequence([sample_seed, <mesh hash>])``, so the result is
+a function of (mesh, hulls, config, seed) alone and a cache hit equals a miss.
+
+Cache entries live under ``<cache_root()>/object_grasps/`` (or an explicit folder), named
+``<mesh hash[:16]>-<key>.npz`` where ``key`` hashes the hulls, every sampling parameter and
+the seed, so a stale entry is never used. An entry holds
+
+* ``T_object_grasp``: (N, 4, 4) float32, grasp frames in the object frame, metres
+  (re-orthonormalised in float64 when read);
+* ``width_m``: (N,) float32; ``score``: (N,) float32; ``mu_min``: (N,) float32.
+
+Writes are atomic (temporary file, then rename); an unreadable entry is a cache miss. A
+process-wide memory cache sits in front of the disk (what is returned is always what the
+disk holds, so first and later calls agree bit for bit).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import tempfile
+from dataclasses import asdict
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from hggd_sim.grasp.antipodal import AntipodalConfig, sample_antipodal_grasps
+from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.hulls import HullSet
+from hggd_sim.paths import cache_root
+
+if TYPE_CHECKING:
+    from hggd_sim.objects.library import SimObject
+
+log = logging.getLogger(__name__)
+
+#: Object-frame grasps per cache entry name; process-wide.
+_MEMORY: dict[str, Grasps] = {}
+_MEMORY_LIMIT = 512
+
+
+def hulls_digest(obj: SimObject) -> str:
+    """sha256 of the object's hull vertices (float64), in order."""
+    h = hashlib.sha256()
+    for hull in obj.hulls:
+        h.update(np.ascontiguousarray(hull, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def entry_name(obj: SimObject, config: AntipodalConfig, sample_seed: int) -> str:
+    """The cache file name of one object's grasps: content hash plus every parameter."""
+    blob = json.dumps(
+        {"hulls": hulls_digest(obj), "config": asdict(config), "seed": int(sample_seed)}, sort_keys=True
+    ).encode()
+    return f"{obj.mesh.content_hash[:16]}-{hashlib.sha256(blob).hexdigest()[:12]}.npz"
+
+
+def default_cache_dir() -> Path:
+    return cache_root() / "object_grasps"
+
+
+def sample_object_grasps(
+    obj: SimObject, config: AntipodalConfig, rng: np.random.Generator
+) -> tuple[Grasps, np.ndarray]:
+    """Uncached sampling: (grasps in the object frame best first, mu_min (N,))."""
+    found = sample_antipodal_grasps(obj.mesh.trimesh(), HullSet.from_vertices(obj.hulls), rng, config)
+    return found.grasps, found.mu_min
+
+
+def _read(path: Path) -> Grasps | None:
+    try:
+        with np.load(path) as data:
+            T = data["T_object_grasp"].astype(np.float64)
+            width = data["width_m"].astype(np.float64)
+            score = data["score"].astype(np.float64)
+        return Grasps(_orthonormalised(T.reshape(-1, 4, 4)), width, score)
+    except Exception as exc:  # a truncated or foreign file is a miss, never a crash
+        log.warning("ignoring unreadable object-grasp entry %s (%s)", path, exc)
+        return None
+
+
+def _orthonormalised(T: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) with exact rotations again (Gram-Schmidt on x, y) after float32 storage."""
+    x = T[:, :3, 0] / np.linalg.norm(T[:, :3, 0], axis=1, keepdims=True)
+    y = T[:, :3, 1] - np.einsum("ij,ij->i", T[:, :3, 1], x)[:, None] * x
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    out = T.copy()
+    out[:, :3, 0], out[:, :3, 1], out[:, :3, 2] = x, y, np.cross(x, y)
+    out[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+def _store(path: Path, grasps: Grasps, mu_min: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.npz")
+    os.close(fd)
+    np.savez_compressed(
+        tmp,
+        T_object_grasp=grasps.T_world_grasp.astype(np.float32),
+        width_m=grasps.width_m.astype(np.float32),
+        score=grasps.score.astype(np.float32),
+        mu_min=np.asarray(mu_min, dtype=np.float32),
+    )
+    os.replace(tmp, path)
+
+
+def object_grasps(
+    obj: SimObject,
+    config: AntipodalConfig | None = None,
+    sample_seed: int = 0,
+    cache_dir: Path | None = None,
+) -> Grasps:
+    """Antipodal grasps of one object in its own frame, best first (memory and disk cache).
+
+    Args:
+        obj: the object (prepared mesh and convex hulls, object frame).
+        config: sampling parameters (part of the cache key); default ``AntipodalConfig()``.
+        sample_seed: seed of the sampling, combined with the mesh hash (part of the key).
+        cache_dir: folder of the entries; default ``cache_root() / "object_grasps"``.
+
+    Returns:
+        Grasps whose ``T_world_grasp`` holds object-frame poses (N, 4, 4), ``width_m`` and
+        ``score`` (the force-closure quality); no ``object_id``.
+    """
+    config = config if config is not None else AntipodalConfig()
+    name = entry_name(obj, config, sample_seed)
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    key = f"{root}/{name}"
+    cached = _MEMORY.get(key)
+    if cached is not None:
+        return cached
+    path = root / name
+    grasps = _read(path) if path.is_file() else None
+    if grasps is None:
+        entropy = int(obj.mesh.content_hash[:16], 16)
+        rng = np.random.default_rng(np.random.SeedSequence([int(sample_seed), entropy]))
+        fresh, mu_min = sample_object_grasps(obj, config, rng)
+        _store(path, fresh, mu_min)
+        grasps = _read(path) or fresh
+    if len(_MEMORY) >= _MEMORY_LIMIT:
+        _MEMORY.pop(next(iter(_MEMORY)))
+    _MEMORY[key] = grasps
+    return grasps
+
+
+def clear_object_grasp_cache() -> None:
+    """Forget the in-memory grasp sets (the disk entries stay)."""
+    _MEMORY.clear()

@@ -1,0 +1,92 @@
+"""Dataset writer: split rules, view sampling, files on disk, resume, and eval-offline."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hggd_sim.errors import ConfigError
+from hggd_sim.grasp.antipodal import AntipodalConfig
+from hggd_sim.labels import dataset as ds
+from hggd_sim.labels.scene_labels import SceneLabelConfig
+from hggd_sim.labels.view_labels import read_view_labels
+from hggd_sim.labels.views import ViewSampler
+from hggd_sim.scene.io import read_camera
+
+FAST = SceneLabelConfig(sampling=AntipodalConfig(n_surface_points=60, n_approach=4))
+
+
+def test_train_split_refuses_test_objects():
+    for objects in ("ycb-test", "ycb", "procedural,ycb-test"):
+        with pytest.raises(ConfigError, match="ycb-test"):
+            ds.DatasetSpec(objects=objects).validate()
+    with pytest.raises(ConfigError, match="test split uses only"):
+        ds.DatasetSpec(objects="ycb-train", split="test").validate()
+    ds.DatasetSpec(objects="ycb-train,procedural").validate()
+    ds.DatasetSpec(objects="ycb-test", split="test").validate()
+
+
+def test_splits_every_tenth_scene_is_val():
+    spec = ds.DatasetSpec(scenes=30)
+    assert [k for k in range(30) if ds.scene_split(spec, k) == "val"] == [9, 19, 29]
+    assert ds.scene_split(ds.DatasetSpec(objects="ycb-test", split="test"), 9) == "test"
+
+
+def test_views_lie_on_the_cap_and_look_at_the_workspace():
+    sampler = ViewSampler()
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        T = sampler.sample(rng)
+        eye, z = T[:3, 3], T[:3, 2]
+        np.testing.assert_allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-9)
+        # The optical axis passes within the jitter of the workspace centre on the table.
+        hit = eye + z * (-eye[2] / z[2])
+        assert np.all(np.abs(hit[:2]) <= sampler.target_jitter_m + 1e-9) and abs(hit[2]) < 1e-9
+        d = np.linalg.norm(eye - hit)
+        assert 0.5 - 1e-9 <= d <= 0.8 + 1e-9
+        assert 35 - 1e-6 <= np.degrees(np.arcsin((eye[2] - hit[2]) / d)) <= 75 + 1e-6
+        assert abs(np.degrees(np.arctan2(eye[1] - hit[1], eye[0] - hit[0]))) <= 60 + 1e-6
+
+
+def test_dataset_files_resume_and_eval_offline(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "data"
+    spec = ds.DatasetSpec(objects="procedural", scenes=2, views=2, seed=3, labels=FAST)
+    report = ds.generate_dataset(spec, out, progress=False)
+    assert (report.generated, report.skipped) == (2, 0)
+    card = json.loads((out / "dataset.json").read_text())
+    assert card["views"] == 4 and card["splits"]["train"]["scenes"] == 2
+    assert card["scene_seeds"]["00001"] == ds.scene_seed(3, 1)
+    for k in range(2):
+        scene_dir = out / "scenes" / ds.scene_id(k)
+        meta = json.loads((scene_dir / "scene.json").read_text())
+        assert meta["task"] == ("pile", "packed")[k] and meta["layout"] == meta["task"]
+        poses = []
+        for j in range(2):
+            view = scene_dir / f"view_{j:02d}"
+            assert {p.name for p in view.iterdir()} == {"rgb.png", "depth.npy", "camera.json", "labels.npz"}
+            K, T, w, h = read_camera(view / "camera.json")
+            depth = np.load(view / "depth.npy")
+            assert depth.shape == (h, w) and depth.dtype == np.float32 and (depth > 0).mean() > 0.9
+            labels = read_view_labels(view / "labels.npz").decode(K, T, depth)
+            assert len(labels) == meta["view_labels"][j] > 0
+            # Every decoded label points away from this camera and sits on a labelled object.
+            assert np.all(np.einsum("ij,ij->i", labels.approach, labels.centers - T[:3, 3]) > 0)
+            assert set(labels.object_id) <= set(range(len(meta["objects"])))
+            poses.append(T)
+        assert not np.allclose(poses[0], poses[1])  # views differ
+    # Resume: finished scenes are skipped, an unfinished one (no marker) is redone.
+    (out / "scenes" / "00001" / ds.DONE).unlink()
+    calls = []
+    real = ds.generate_scene
+    monkeypatch.setattr(ds, "generate_scene", lambda s, k, o: calls.append(k) or real(s, k, o))
+    report = ds.generate_dataset(spec, out, progress=False)
+    assert calls == [1] and (report.generated, report.skipped) == (1, 1)
+
+    from hggd_sim.cli import main
+
+    assert main(["eval-offline", "--data", str(out), "--split", "train", "--policy", "random", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert {"cr", "cfr", "as"} <= set(result) and result["views"] == 4
+    assert 0.0 <= result["cfr"] <= 1.0 and 0.0 <= result["as"] <= 1.0
