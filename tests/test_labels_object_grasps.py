@@ -26,9 +26,12 @@ def test_cached_on_disk_and_identical_on_hit(box_object, tmp_path, monkeypatch):
     np.testing.assert_array_equal(again.width_m, first.width_m)
 
 
-def test_parameters_and_seed_are_part_of_the_key(box_object, tmp_path):
+def test_parameters_and_seed_are_part_of_the_key(box_object, tmp_path, monkeypatch):
     a = og.entry_name(box_object, SMALL, 0)
     assert og.entry_name(box_object, SMALL, 1) != a
+    monkeypatch.setattr(og, "SAMPLER_VERSION", og.SAMPLER_VERSION + 1)
+    assert og.entry_name(box_object, SMALL, 0) != a  # a newer sampler never reads old entries
+    monkeypatch.undo()
     assert og.entry_name(box_object, AntipodalConfig(n_surface_points=121, n_approach=4), 0) != a
     og.object_grasps(box_object, SMALL, 0, tmp_path)
     og.object_grasps(box_object, SMALL, 1, tmp_path)

@@ -31,6 +31,9 @@ from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.gripper import MAX_WIDTH_M
 from hggd_sim.grasp.raycast import SegmentCaster
 
+#: Bumped whenever the sampler's output changes for the same inputs, so caches keyed on
+#: it (``hggd_sim.labels.object_grasps``) never serve grasps of an older sampler.
+SAMPLER_VERSION = 2
 DEFAULT_FRICTION_MU = 0.4
 _SURFACE_EPS_M = 1e-5  # rays start this far inside the surface they leave
 

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hggd_sim.grasp.antipodal import AntipodalConfig, sample_antipodal_grasps
+from hggd_sim.grasp.antipodal import SAMPLER_VERSION, AntipodalConfig, sample_antipodal_grasps
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.hulls import HullSet
 from hggd_sim.paths import cache_root
@@ -56,10 +56,15 @@ def hulls_digest(obj: SimObject) -> str:
 
 
 def entry_name(obj: SimObject, config: AntipodalConfig, sample_seed: int) -> str:
-    """The cache file name of one object's grasps: content hash plus every parameter."""
-    blob = json.dumps(
-        {"hulls": hulls_digest(obj), "config": asdict(config), "seed": int(sample_seed)}, sort_keys=True
-    ).encode()
+    """The cache file name of one object's grasps: content hash, every parameter and the
+    sampler's version."""
+    key = {
+        "hulls": hulls_digest(obj),
+        "config": asdict(config),
+        "seed": int(sample_seed),
+        "sampler": SAMPLER_VERSION,
+    }
+    blob = json.dumps(key, sort_keys=True).encode()
     return f"{obj.mesh.content_hash[:16]}-{hashlib.sha256(blob).hexdigest()[:12]}.npz"
 
 
