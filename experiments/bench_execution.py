@@ -26,20 +26,14 @@ if importlib.util.find_spec("hggd_sim") is None:  # run from a checkout without 
 
 import mujoco  # noqa: E402
 
-from hggd_sim.grasp.frames import pinch_pose_from_grasp  # noqa: E402
+from hggd_sim.grasp.frames import (
+    pinch_pose_from_grasp,  # noqa: E402
+    top_down_grasp,  # noqa: E402
+)
 from hggd_sim.protocol.outcomes import Outcome  # noqa: E402
 from hggd_sim.robot.box_scene import BoxSpec, box_scene  # noqa: E402
 from hggd_sim.robot.execute import GraspExecutor  # noqa: E402
 from hggd_sim.robot.reset import remove_object, return_home  # noqa: E402
-
-
-def top_down_grasp(p: np.ndarray, yaw: float) -> np.ndarray:
-    x = np.array([0.0, 0.0, -1.0])
-    y = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
-    T[:3, 3] = p
-    return T
 
 
 def steps_per_second(model: mujoco.MjModel, data: mujoco.MjData, steps: int = 2000) -> float:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from hggd_sim.errors import ConfigError
+from hggd_sim.grasp.frames import top_down_grasp
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.robot.box_scene import BoxSpec, box_scene
@@ -19,16 +20,6 @@ from hggd_sim.scene.parking import is_parked
 
 BOX = BoxSpec(half_size_m=(0.025, 0.025, 0.04), mass_kg=0.15, friction=1.0)
 CUBE = BoxSpec(half_size_m=(0.02, 0.02, 0.02), xy_m=(-0.15, 0.15))
-
-
-def top_down_grasp(p: tuple[float, float, float], yaw: float = 0.0) -> np.ndarray:
-    """Grasp frame approaching straight down, closing along (cos yaw, sin yaw, 0)."""
-    x = np.array([0.0, 0.0, -1.0])
-    y = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
-    T[:3, 3] = p
-    return T
 
 
 GOOD = top_down_grasp((0.0, 0.0, 0.06), yaw=0.3)  # 2 cm below the box top

@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from hggd_sim.grasp.frames import top_down_grasp
 from hggd_sim.robot.box_scene import box_scene
 from hggd_sim.robot.ik import ArmIK, IKOptions
 from hggd_sim.robot.model import PINCH_SITE, RobotPlacement
@@ -24,16 +25,6 @@ _R_PINCH_GRASP = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
 def pinch_from_grasp(T_world_grasp: np.ndarray) -> np.ndarray:
     T = T_world_grasp.copy()
     T[:3, :3] = T_world_grasp[:3, :3] @ _R_PINCH_GRASP.T
-    return T
-
-
-def top_down_grasp(p: tuple[float, float, float], yaw: float = 0.0) -> np.ndarray:
-    """Grasp frame approaching straight down, closing along (cos yaw, sin yaw, 0)."""
-    x = np.array([0.0, 0.0, -1.0])
-    y = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
-    T[:3, 3] = p
     return T
 
 

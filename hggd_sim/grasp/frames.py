@@ -73,3 +73,13 @@ def flip_symmetric(T_world_grasp: np.ndarray) -> np.ndarray:
         T_world_grasp: (4, 4) or (N, 4, 4).
     """
     return np.asarray(T_world_grasp, dtype=np.float64) @ T_FLIP
+
+
+def top_down_grasp(position: np.ndarray | tuple[float, float, float], yaw: float = 0.0) -> np.ndarray:
+    """T_world_grasp (4, 4) approaching straight down (-z), closing along (cos yaw, sin yaw, 0)."""
+    x = np.array([0.0, 0.0, -1.0])
+    y = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
+    T[:3, 3] = position
+    return T
