@@ -140,6 +140,32 @@ def cmd_eval_offline(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from hggd_sim.experiments.report import write_report
+
+    path = write_report(Path(args.dir))
+    print(f"report in {path} (with success_rate.png, outcomes.png)")
+    return 0
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from hggd_sim.experiments.runner import run_experiment
+    from hggd_sim.experiments.spec import load_experiment
+    from hggd_sim.protocol.runner import format_summary
+
+    def names(text: str | None) -> tuple[str, ...] | None:
+        return None if text is None else tuple(n.strip() for n in text.split(",") if n.strip())
+
+    spec = load_experiment(Path(args.spec)).with_overrides(
+        tasks=names(args.tasks), policies=names(args.policies), objects=args.objects, episodes=args.episodes
+    )
+    results = run_experiment(spec, Path(args.out), args.workers, resume=args.resume, progress=not args.quiet)
+    for r in results:
+        print(format_summary(r.summary))
+    print(f"{len(results)} runs in {args.out}/; `hggd-sim report {args.out}` writes the report")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hggd-sim", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
@@ -206,6 +232,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the detector's rng")
     p.add_argument("--json", action="store_true", help="print a JSON object with cr, cfr, as")
     p.set_defaults(func=cmd_eval_offline)
+
+    p = sub.add_parser("experiment", help="run every (task, policy) cell of an experiment TOML")
+    p.add_argument("spec", help="experiment .toml, e.g. experiments/compare.toml")
+    p.add_argument("--out", required=True, help="folder of the run directories <task>-<policy>/")
+    p.add_argument("--workers", type=int, default=1, help="worker processes per cell (spawned)")
+    p.add_argument("--resume", action="store_true", help="continue a killed experiment in --out")
+    p.add_argument("--tasks", help="comma-separated tasks, replacing the spec's")
+    p.add_argument("--policies", help="comma-separated policies, replacing the spec's")
+    p.add_argument("--objects", help="object-set override for every task, e.g. ycb-test")
+    p.add_argument("--episodes", type=int, help="episodes per cell, replacing the spec's")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser("report", help="write DIR/report.md and plots for every run under DIR")
+    p.add_argument("dir")
+    p.set_defaults(func=cmd_report)
     return parser
 
 

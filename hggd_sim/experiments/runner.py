@@ -1,0 +1,147 @@
+"""Run an experiment: every (task, policy) cell into ``OUT/<task>-<policy>/``, optionally sharded
+over worker processes.
+
+With ``workers == 1`` a cell is exactly ``hggd-sim run`` (:func:`hggd_sim.protocol.runner.run`).
+With ``workers > 1`` its unfinished episodes are spread over a ``ProcessPoolExecutor`` with the
+"spawn" start method (the EGL renderer does not survive a fork). Each worker process builds
+its own detector and object pool once, runs :func:`run_episode` for the episode indices it
+is handed and returns that episode's attempt and episode records; the parent alone writes
+them into the run store, an episode's attempt rows then its episode row, as each episode
+finishes. An episode is finished only once its episode row is written, so a killed
+experiment resumes (``resume=True``) without losing or duplicating a finished episode.
+Rows are in completion order; their content does not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+
+from hggd_sim.detectors.registry import PolicySpec, load_policy, make_detector
+from hggd_sim.errors import HggdSimError
+from hggd_sim.experiments.spec import ExperimentSpec
+from hggd_sim.protocol.episode import EpisodeSetup, run_episode
+from hggd_sim.protocol.metrics import Summary
+from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
+from hggd_sim.protocol.runner import RunRequest, run, run_config
+from hggd_sim.protocol.store import RunDirectoryError, RunStore, episode_seed
+from hggd_sim.scene.generate import ObjectPool
+from hggd_sim.task import TaskSpec, load_task
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One (task, policy) cell of an experiment and its run directory."""
+
+    task: TaskSpec
+    policy: PolicySpec
+    out: Path
+
+
+@dataclass(frozen=True)
+class CellResult:
+    """A finished cell: where it ran and its summary."""
+
+    cell: Cell
+    summary: Summary
+
+
+def experiment_cells(spec: ExperimentSpec, out: Path) -> list[Cell]:
+    """The cells of ``spec`` in task-major order, tasks and policies loaded (and validated) now."""
+    tasks = [load_task(t) for t in spec.tasks]
+    if spec.objects:
+        tasks = [t.with_objects(spec.objects) for t in tasks]
+    policies = [load_policy(p) for p in spec.policies]
+    cells = [Cell(t, p, Path(out) / f"{t.name}-{p.name}") for t in tasks for p in policies]
+    names = [c.out.name for c in cells]
+    clash = sorted({n for n in names if names.count(n) > 1})
+    if clash:
+        raise HggdSimError(f"experiment {spec.name!r}: two cells would share the run directory {clash[0]}")
+    return cells
+
+
+def run_experiment(
+    spec: ExperimentSpec, out: Path, workers: int = 1, resume: bool = False, progress: bool = True
+) -> list[CellResult]:
+    """Run (or resume) every cell of ``spec`` under ``out``; returns the cells' summaries."""
+    if workers < 1:
+        raise HggdSimError(f"workers must be at least 1, got {workers}")
+    cells = experiment_cells(spec, out)
+    if not resume:
+        taken = [c.out for c in cells if (c.out / "config.json").exists()]
+        if taken:
+            raise RunDirectoryError(
+                f"{taken[0]} already holds a run: pass --resume to continue the experiment, "
+                "or choose another --out"
+            )
+    results = []
+    for cell in cells:
+        summary = run_cell(cell, spec.episodes, spec.seed, workers, resume=True, progress=progress)
+        results.append(CellResult(cell, summary))
+    return results
+
+
+def run_cell(
+    cell: Cell, episodes: int, seed: int, workers: int = 1, resume: bool = False, progress: bool = True
+) -> Summary:
+    """Run (or resume) one cell's ``episodes`` episodes from run seed ``seed``."""
+    if workers == 1:
+        return run(RunRequest(cell.task, cell.policy, episodes, seed, cell.out, resume=resume), progress)
+    from tqdm import tqdm
+
+    if (cell.out / "config.json").exists() and not resume:
+        raise RunDirectoryError(f"{cell.out} already holds a run: pass --resume to continue it")
+    with RunStore.open(cell.out, run_config(cell.task, cell.policy, seed)) as store:
+        todo = store.remaining(episodes)
+        if not todo:
+            return store.write_summary()
+        bar = tqdm(
+            total=episodes,
+            initial=episodes - len(todo),
+            unit="episode",
+            desc=f"{cell.task.name}/{cell.policy.name} x{workers}",
+            disable=not progress,
+        )
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(
+            max_workers=min(workers, len(todo)),
+            mp_context=context,
+            initializer=_init_worker,
+            initargs=(cell.task, cell.policy),
+        ) as pool:
+            pending: set[Future] = {pool.submit(_worker_episode, i, episode_seed(seed, i)) for i in todo}
+            try:
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in sorted(done, key=lambda f: f.result()[1].episode):
+                        attempts, record = future.result()
+                        for attempt in attempts:
+                            store.append_attempt(attempt)
+                        store.append_episode(record)
+                        store.write_summary()
+                        bar.update(1)
+            except BaseException:
+                for future in pending:
+                    future.cancel()
+                raise
+        bar.close()
+        return store.write_summary()
+
+
+#: The per-process episode setup of a worker, built once by :func:`_init_worker`.
+_SETUP: EpisodeSetup | None = None
+
+
+def _init_worker(task: TaskSpec, policy: PolicySpec) -> None:
+    global _SETUP
+    _SETUP = EpisodeSetup(task, policy.name, make_detector(policy), ObjectPool.from_recipe(task.scene))
+
+
+def _worker_episode(episode: int, seed: int) -> tuple[list[AttemptRecord], EpisodeRecord]:
+    if _SETUP is None:
+        raise HggdSimError("worker process used before its initializer ran")
+    attempts: list[AttemptRecord] = []
+    record = run_episode(_SETUP, episode, seed, attempts.append, None)
+    return attempts, record

@@ -1,0 +1,96 @@
+"""An experiment: a grid of (task, policy) cells run with the same episodes, from a TOML file.
+
+An experiment file::
+
+    name = "compare"                    # optional, defaults to the file stem
+    description = "one line for reports"
+    tasks = ["pile", "packed"]          # task names (tasks/*.toml) or .toml paths
+    policies = ["oracle", "antipodal"]  # policy names (policies/*.toml) or .toml paths
+    objects = "ycb-test"                # optional: override every task's object set
+    episodes = 30                       # episodes per cell
+    seed = 0                            # run seed of every cell (0 is a seed like any other)
+
+Every cell uses the run seed ``seed``, so episode ``i`` has the same seed, and hence the same
+scene, in every cell of a task.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from hggd_sim.config import from_table, read_toml
+from hggd_sim.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """A loaded experiment.
+
+    Attributes:
+        name: the experiment name.
+        description: one line for reports.
+        tasks: task names or ``.toml`` paths, in order.
+        policies: policy names or ``.toml`` paths, in order.
+        objects: object-set override for every task ("" keeps each task's own set).
+        episodes: episodes per (task, policy) cell, at least 1.
+        seed: run seed of every cell, a non-negative int.
+        source: the file it was loaded from ("" when built in code).
+    """
+
+    name: str = ""
+    description: str = ""
+    tasks: tuple[str, ...] = ()
+    policies: tuple[str, ...] = ()
+    objects: str = ""
+    episodes: int = 30
+    seed: int = 0
+    source: str = ""
+
+    def validate(self) -> None:
+        for name in ("tasks", "policies"):
+            values = getattr(self, name)
+            if not values:
+                raise ConfigError(self.source, name, "must name at least one entry")
+            if any(not v for v in values):
+                raise ConfigError(self.source, name, "entries must be non-empty strings")
+            duplicates = sorted({v for v in values if values.count(v) > 1})
+            if duplicates:
+                raise ConfigError(self.source, name, f"repeats {', '.join(duplicates)}")
+        if self.episodes < 1:
+            raise ConfigError(self.source, "episodes", f"must be at least 1, got {self.episodes}")
+        if self.seed < 0:
+            raise ConfigError(self.source, "seed", f"must be a non-negative int, got {self.seed}")
+
+    def with_overrides(
+        self,
+        tasks: tuple[str, ...] | None = None,
+        policies: tuple[str, ...] | None = None,
+        objects: str | None = None,
+        episodes: int | None = None,
+    ) -> ExperimentSpec:
+        """The same experiment with command-line overrides applied (None keeps a field), validated."""
+        changes = {
+            k: v
+            for k, v in {
+                "tasks": tasks,
+                "policies": policies,
+                "objects": objects,
+                "episodes": episodes,
+            }.items()
+            if v is not None
+        }
+        spec = replace(self, **changes)
+        spec.validate()
+        return spec
+
+
+def load_experiment(path: str | Path) -> ExperimentSpec:
+    """Load an experiment TOML file; a bad field raises ConfigError naming the file and field."""
+    path = Path(path)
+    table = read_toml(path)
+    if "source" in table:
+        raise ConfigError(str(path), "source", "unknown field")
+    table.setdefault("name", path.stem)
+    table["source"] = str(path)
+    return from_table(ExperimentSpec, table, str(path))

@@ -1,0 +1,122 @@
+"""The report of a folder of runs, from hand-written rows."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from hggd_sim.experiments.report import find_runs, load_run, write_report
+from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp, EndReason, EpisodeRecord
+from hggd_sim.protocol.store import RunConfig
+
+GRASP = ChosenGrasp(np.eye(4), 0.05, 1.0)
+
+# (episode, attempt, outcome, perception_s, planning_s, execution_s)
+ROWS = [
+    (0, 0, "success", 0.10, 0.01, 0.20),
+    (0, 1, "empty", 0.20, 0.02, 0.30),
+    (0, 2, "success", 0.30, 0.03, 0.40),
+    (1, 0, "slipped", 0.40, 0.04, 0.50),
+    (1, 1, "success", 0.50, 0.05, 0.60),
+    (1, 2, "no_grasp", 0.60, None, None),
+]
+
+
+def _write_run(folder, task, policy, detector_class, rows, episodes, extra_attempt=False):
+    folder.mkdir(parents=True)
+    config = RunConfig(task, policy, 7, {"name": task}, {"name": policy, "detector_class": detector_class})
+    (folder / "config.json").write_text(json.dumps(config.to_dict()))
+    lines = []
+    for ep, att, outcome, perc, plan, ex in rows:
+        record = AttemptRecord(
+            episode=ep,
+            episode_seed=100 + ep,
+            attempt=att,
+            grasp=None if outcome == "no_grasp" else GRASP,
+            outcome=outcome,
+            object_index=None if outcome == "no_grasp" else 0,
+            object_name=None if outcome == "no_grasp" else "cup",
+            knocked_off=(),
+            perception_s=perc,
+            planning_s=plan,
+            execution_s=ex,
+        )
+        lines.append(record.to_json())
+    if extra_attempt:  # an attempt row of an unfinished episode: must not count
+        lines.append(lines[0].replace('"episode":0', '"episode":9'))
+    (folder / "attempts.jsonl").write_text("\n".join(lines) + "\n")
+    (folder / "episodes.jsonl").write_text("".join(e.to_json() + "\n" for e in episodes))
+
+
+def _episodes(task, policy):
+    return [
+        EpisodeRecord(0, 100, task, policy, 2, 2, 3, True, EndReason.CLEARED, 0, 3.0),
+        EpisodeRecord(1, 101, task, policy, 3, 1, 3, False, EndReason.NO_GRASP, 0, 4.0),
+    ]
+
+
+def test_report_tables_and_plots(tmp_path):
+    root = tmp_path / "results"
+    _write_run(
+        root / "tiny-random",
+        "tiny",
+        "random",
+        "hggd_sim.detectors.random:RandomDetector",
+        ROWS,
+        _episodes("tiny", "random"),
+        extra_attempt=True,
+    )
+    oracle_rows = [r for r in ROWS if r[0] == 0] + [(1, 0, "success", 0.1, 0.1, 0.1)]
+    oracle_eps = [
+        EpisodeRecord(0, 100, "tiny", "oracle", 2, 2, 3, True, EndReason.CLEARED, 0, 3.0),
+        EpisodeRecord(1, 101, "tiny", "oracle", 1, 1, 1, True, EndReason.CLEARED, 0, 1.0),
+    ]
+    _write_run(
+        root / "tiny-oracle",
+        "tiny",
+        "oracle",
+        "hggd_sim.detectors.oracle:OracleDetector",
+        oracle_rows,
+        oracle_eps,
+    )
+    (root / "notes").mkdir()  # not a run directory
+    assert [p.name for p in find_runs(root)] == ["tiny-oracle", "tiny-random"]
+
+    run = load_run(root / "tiny-random")
+    assert run.summary.attempts == 5 and run.summary.successes == 3
+    assert not run.privileged and load_run(root / "tiny-oracle").privileged
+
+    text = write_report(root).read_text()
+    # 3 / 5: Wilson 95 % interval by hand: centre (0.6 + 1.96^2/10) / (1 + 1.96^2/5) = 0.5566,
+    # half-width 1.96 / 1.7683 * sqrt(0.6 * 0.4 / 5 + 1.96^2 / 100) = 0.3258 -> (0.2307, 0.8824).
+    # completion 1/2, declutter 3/5, attempts per object 5/3, median perception of
+    # 0.1..0.6 = 0.35, planning of 0.01..0.05 = 0.03, execution of 0.2..0.6 = 0.4.
+    row = "| random | 2 | 5 | 60.0 (23.1-88.2) | 50.0 | 60.0 | 1.67 | 0.350 | 0.030 | 0.400 |"
+    assert row in text
+    # oracle: 3 successes of 4 executed attempts, both episodes cleared, 3 of 3 objects.
+    assert "| oracle (privileged) | 2 | 4 | 75.0 (30.1-95.4) | 100.0 | 100.0 | 1.33 |" in text
+    # failure breakdown in taxonomy order: success no_grasp unreachable collision empty slipped sim_error
+    assert "| tiny | random | 3 | 1 | 0 | 0 | 1 | 1 | 0 |" in text
+    assert "No offline-evaluation results" in text
+    for name in ("success_rate.png", "outcomes.png"):
+        data = (root / name).read_bytes()
+        assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_includes_offline_results(tmp_path):
+    root = tmp_path / "results"
+    _write_run(
+        root / "tiny-random",
+        "tiny",
+        "random",
+        "hggd_sim.detectors.random:RandomDetector",
+        ROWS,
+        _episodes("tiny", "random"),
+    )
+    (root / "tiny-random" / "offline_eval_test.json").write_text(
+        json.dumps({"cr": 0.5, "cfr": 0.25, "as": 0.125, "n_labels": 3, "n_predictions": 4, "views": 8})
+    )
+    text = write_report(root, tmp_path / "out").read_text()
+    assert "| tiny-random/offline_eval_test.json | 8 | 0.500 | 0.250 | 0.125 |" in text
+    assert (tmp_path / "out" / "outcomes.png").stat().st_size > 0

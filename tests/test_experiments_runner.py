@@ -1,0 +1,94 @@
+"""Experiments: the spec loads and validates; a 2-worker run equals a 1-worker run row for row."""
+
+from __future__ import annotations
+
+import pytest
+
+from hggd_sim.errors import ConfigError
+from hggd_sim.experiments.runner import experiment_cells, run_experiment
+from hggd_sim.experiments.spec import load_experiment
+from hggd_sim.paths import REPO_ROOT
+from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
+from hggd_sim.protocol.store import RunDirectoryError, episode_seed
+
+TINY_TASK = """
+name = "tiny"
+[scene]
+layout = "packed"
+objects = "ycb-test"
+num_objects = [2, 3]
+[episode]
+max_attempts = 3
+"""
+
+
+def _spec_file(tmp_path, body):
+    (tmp_path / "tiny.toml").write_text(TINY_TASK)
+    path = tmp_path / "exp.toml"
+    path.write_text(body.replace("TASK", str(tmp_path / "tiny.toml")))
+    return path
+
+
+def test_spec_loads_and_names_bad_fields(tmp_path):
+    spec = load_experiment(REPO_ROOT / "experiments" / "compare.toml")
+    assert spec.tasks == ("pile", "packed") and spec.policies == ("oracle", "antipodal", "random")
+    assert (spec.objects, spec.episodes, spec.seed) == ("ycb-test", 30, 0)
+    cells = experiment_cells(spec.with_overrides(tasks=("packed",), episodes=2), tmp_path)
+    assert [c.out.name for c in cells] == ["packed-oracle", "packed-antipodal", "packed-random"]
+    assert all(c.task.scene.objects == "ycb-test" for c in cells)
+    for body, field in [
+        ('tasks = ["TASK"]\npolicies = []', "policies"),
+        ('tasks = ["TASK"]\npolicies = ["oracle"]\nepisodes = 0', "episodes"),
+        ('tasks = ["TASK", "TASK"]\npolicies = ["oracle"]', "tasks"),
+        ('tasks = ["TASK"]\npolicies = ["oracle"]\nepisode = 3', "episode"),
+    ]:
+        with pytest.raises(ConfigError) as err:
+            load_experiment(_spec_file(tmp_path, body))
+        assert err.value.field == field
+
+
+def _rows(out):
+    attempts = [AttemptRecord.from_json(x) for x in (out / "attempts.jsonl").read_text().splitlines()]
+    episodes = [EpisodeRecord.from_json(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+    return attempts, episodes
+
+
+def _deterministic(out):
+    attempts, episodes = _rows(out)
+    a = sorted(
+        (
+            r.episode,
+            r.episode_seed,
+            r.attempt,
+            r.outcome,
+            r.object_name,
+            None if r.grasp is None else (r.grasp.T_world_grasp, r.grasp.width_m),
+        )
+        for r in attempts
+    )
+    e = sorted(
+        (r.episode, r.episode_seed, r.num_objects, r.objects_removed, r.attempts, r.end_reason)
+        for r in episodes
+    )
+    return a, e
+
+
+def test_two_workers_equal_one_worker(tmp_path):
+    spec = load_experiment(
+        _spec_file(tmp_path, 'tasks = ["TASK"]\npolicies = ["oracle"]\nepisodes = 2\nseed = 5')
+    )
+    one = run_experiment(spec, tmp_path / "w1", workers=1, progress=False)
+    two = run_experiment(spec, tmp_path / "w2", workers=2, progress=False)
+    a1, e1 = _deterministic(tmp_path / "w1" / "tiny-oracle")
+    a2, e2 = _deterministic(tmp_path / "w2" / "tiny-oracle")
+    assert [e[0] for e in e1] == [0, 1]
+    assert [e[1] for e in e1] == [episode_seed(5, 0), episode_seed(5, 1)]
+    assert len(a1) >= 2 and a1 == a2 and e1 == e2
+    s1, s2 = one[0].summary.to_dict(), two[0].summary.to_dict()
+    for key in ("episodes", "attempts", "successes", "outcomes", "objects_removed"):
+        assert s1[key] == s2[key]
+    # resuming a finished experiment runs nothing and changes nothing
+    again = run_experiment(spec, tmp_path / "w2", workers=2, resume=True, progress=False)
+    assert again[0].summary.episodes == 2 and _deterministic(tmp_path / "w2" / "tiny-oracle") == (a2, e2)
+    with pytest.raises(RunDirectoryError):
+        run_experiment(spec, tmp_path / "w2", workers=2, progress=False)
