@@ -24,14 +24,13 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from hggd_sim.atomic import atomic_savez
 from hggd_sim.grasp.antipodal import SAMPLER_VERSION, AntipodalConfig, sample_antipodal_grasps
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.hulls import HullSet
@@ -104,17 +103,13 @@ def _orthonormalised(T: np.ndarray) -> np.ndarray:
 
 
 def _store(path: Path, grasps: Grasps, mu_min: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.npz")
-    os.close(fd)
-    np.savez_compressed(
-        tmp,
+    atomic_savez(
+        path,
         T_object_grasp=grasps.T_world_grasp.astype(np.float32),
         width_m=grasps.width_m.astype(np.float32),
         score=grasps.score.astype(np.float32),
         mu_min=np.asarray(mu_min, dtype=np.float32),
     )
-    os.replace(tmp, path)
 
 
 def object_grasps(

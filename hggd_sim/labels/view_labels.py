@@ -25,13 +25,12 @@ gives back the 6-DoF grasps (or their symmetric twins, the same grasp).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from hggd_sim.atomic import atomic_savez
 from hggd_sim.grasp.codec import GraspTuples, decode, encode_in_depth_image, project, surface_depth_at
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.transforms import invert
@@ -126,11 +125,7 @@ def write_view_labels(path: Path, labels: ViewLabels) -> Path:
     arrays.update({k: np.asarray(getattr(t, k), dtype=np.float32) for k in _FLOAT_FIELDS})
     arrays["score"] = labels.score.astype(np.float32)
     arrays["object_id"] = labels.object_id.astype(np.int16)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.npz")
-    os.close(fd)
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
-    return path
+    return atomic_savez(path, **arrays)
 
 
 def read_view_labels(path: Path) -> ViewLabels:

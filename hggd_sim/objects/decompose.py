@@ -13,8 +13,6 @@ import hashlib
 import json
 import logging
 import multiprocessing
-import os
-import tempfile
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -22,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hggd_sim.atomic import atomic_savez
 from hggd_sim.errors import HggdSimError, MeshError
 from hggd_sim.objects.prepare import PreparedMesh, prepare_source
 from hggd_sim.objects.source import ObjectSource
@@ -101,14 +100,9 @@ def run_coacd(mesh: PreparedMesh, params: DecompositionParams) -> list[np.ndarra
 
 
 def store(mesh: PreparedMesh, params: DecompositionParams, hulls: list[np.ndarray], root: Path) -> Path:
-    """Write an entry atomically (temporary file, then rename)."""
-    root.mkdir(parents=True, exist_ok=True)
-    path = root / _entry_name(mesh, params)
-    fd, tmp = tempfile.mkstemp(dir=root, suffix=".tmp.npz")
-    os.close(fd)
-    np.savez_compressed(tmp, **{f"hull_{k:02d}": h.astype(np.float32) for k, h in enumerate(hulls)})
-    os.replace(tmp, path)
-    return path
+    """Write an entry atomically."""
+    hull_arrays = {f"hull_{k:02d}": h.astype(np.float32) for k, h in enumerate(hulls)}
+    return atomic_savez(root / _entry_name(mesh, params), **hull_arrays)
 
 
 def decompose(

@@ -7,7 +7,6 @@ of an interrupted one are dropped and it is run again from its start.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -109,7 +108,3 @@ def format_summary(summary: Summary) -> str:
         "  outcomes            " + ", ".join(f"{k} {v}" for k, v in d["outcomes"].items() if v),
     ]
     return "\n".join(lines)
-
-
-def read_summary(out: Path) -> dict:
-    return json.loads((Path(out) / "summary.json").read_text())

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import IO, Any, TypeVar
 
 import numpy as np
 
+from hggd_sim.atomic import TMP_SUFFIX, atomic_write_bytes, atomic_write_text
 from hggd_sim.errors import ConfigError, HggdSimError
 from hggd_sim.protocol.metrics import Summary, check_consistent, summarize
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord, RecordError
@@ -37,7 +37,6 @@ EPISODES_FILE = "episodes.jsonl"
 SUMMARY_FILE = "summary.json"
 RECORDINGS_DIR = "recordings"
 
-_TMP_SUFFIX = ".tmp"
 _R = TypeVar("_R", AttemptRecord, EpisodeRecord)
 
 
@@ -185,13 +184,13 @@ class RunStore:
         if root.exists():
             if not root.is_dir():
                 raise RunDirectoryError(f"{root}: not a directory")
-            others = sorted(p.name for p in root.iterdir() if not p.name.endswith(_TMP_SUFFIX))
+            others = sorted(p.name for p in root.iterdir() if not p.name.endswith(TMP_SUFFIX))
             if others:
                 raise RunDirectoryError(
                     f"{root}: holds {others} but no {CONFIG_FILE}; refusing to start a run there"
                 )
         root.mkdir(parents=True, exist_ok=True)
-        _atomic_write_text(config_path, json.dumps(config.to_dict(), indent=2) + "\n")
+        atomic_write_text(config_path, json.dumps(config.to_dict(), indent=2) + "\n")
         for name in (ATTEMPTS_FILE, EPISODES_FILE):
             (root / name).touch()
         return RunStore(root, config, [], [], Recovery(False, (), 0, 0))
@@ -259,7 +258,7 @@ class RunStore:
     def write_summary(self) -> Summary:
         """Rewrite summary.json atomically from the finished episodes; returns the summary."""
         summary = self.summarize()
-        _atomic_write_text(self.root / SUMMARY_FILE, summary.to_json())
+        atomic_write_text(self.root / SUMMARY_FILE, summary.to_json())
         return summary
 
     def recording_path(self, episode: int) -> Path:
@@ -317,9 +316,9 @@ def _resume(root: Path, config: RunConfig) -> RunStore:
     except RecordError as e:
         raise RecordError(f"{root}: {e}") from None
     if dropped_episode_lines:
-        _atomic_write_bytes(root / EPISODES_FILE, b"".join(episode_lines))
+        atomic_write_bytes(root / EPISODES_FILE, b"".join(episode_lines))
     if dropped_attempt_lines or len(keep) != len(attempts):
-        _atomic_write_bytes(root / ATTEMPTS_FILE, b"".join(attempt_lines[i] for i in keep))
+        atomic_write_bytes(root / ATTEMPTS_FILE, b"".join(attempt_lines[i] for i in keep))
     recovery = Recovery(
         resumed=True,
         finished=tuple(sorted(finished)),
@@ -397,38 +396,6 @@ def _append_line(f: IO[bytes], line: str) -> None:
     f.write(line.encode("utf-8") + b"\n")
     f.flush()
     os.fsync(f.fileno())
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    _atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside ``path``, fsync, then os.replace it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=_TMP_SUFFIX)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def _check_seed(name: str, value: Any) -> None:

@@ -40,9 +40,3 @@ def depth_to_world_points(depth_m: np.ndarray, K: np.ndarray, T_world_camera: np
     """(N, 3) float64 world-frame points of every valid pixel."""
     points, _ = depth_to_points(depth_m, K)
     return apply(T_world_camera, points.astype(np.float64))
-
-
-def xyz_map(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(H, W, 3) float32 camera-frame point of every pixel (0 where invalid)."""
-    h, w = depth_m.shape
-    return pixel_rays(K, w, h) * depth_m[..., None]

@@ -3,27 +3,19 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from hggd_sim.atomic import atomic_write_json
 from hggd_sim.render.observation import Observation
 
 
 def write_json(path: Path, payload: Any) -> None:
-    """Write JSON atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=2)
-        f.write("\n")
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    """Write JSON atomically (see :mod:`hggd_sim.atomic`)."""
+    atomic_write_json(path, payload)
 
 
 def camera_json(obs: Observation) -> dict:

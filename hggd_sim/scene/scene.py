@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from hggd_sim.objects.library import SimObject
-from hggd_sim.robot.model import RobotPlacement, set_home
+from hggd_sim.robot.model import RobotPlacement
 from hggd_sim.scene import names
 from hggd_sim.scene.parking import park_object
 from hggd_sim.scene.recipe import SceneRecipe
@@ -86,10 +86,6 @@ class Scene:
             m.geom_contype[g] = 0
             m.geom_conaffinity[g] = 0
             m.geom_rgba[g, 3] = 0.0
-
-    def reset_robot(self) -> None:
-        if self.robot is not None:
-            set_home(self.model, self.data, self.robot)
 
     def in_workspace(self, i: int, margin_m: float = 0.05) -> bool:
         """Whether object i's centre is above the table and within the workspace (plus a margin)."""
