@@ -13,7 +13,7 @@ from pathlib import Path
 from hggd_sim.errors import HggdSimError
 
 #: The policy `hggd-sim demo` and `hggd-sim run` use unless told otherwise.
-DEMO_POLICY = "antipodal"
+DEMO_POLICY = "hggd"
 
 
 def _setup_env() -> None:
@@ -140,11 +140,32 @@ def cmd_eval_offline(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from hggd_sim.detectors.hggd.train import TrainConfig, train
+
+    config = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        checkpoint_every=args.checkpoint_every,
+        seed=args.seed,
+        max_steps=args.max_steps,
+    )
+    from hggd_sim.detectors.hggd.config import ModelConfig
+
+    model = ModelConfig(
+        fusion=not args.no_fusion, multi_label=not args.single_label, anchor_shift=not args.uniform_anchors
+    )
+    final = train(Path(args.data), Path(args.out), config, model, device=args.device, resume=args.resume)
+    print(f"trained weights in {final}; losses in {Path(args.out) / 'losses.csv'}")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from hggd_sim.experiments.report import write_report
 
     path = write_report(Path(args.dir))
-    print(f"report in {path} (with success_rate.png, outcomes.png)")
+    print(f"report in {path} (with success_rate.png, outcomes.png, and the offline curves where present)")
     return 0
 
 
@@ -159,7 +180,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     spec = load_experiment(Path(args.spec)).with_overrides(
         tasks=names(args.tasks), policies=names(args.policies), objects=args.objects, episodes=args.episodes
     )
-    results = run_experiment(spec, Path(args.out), args.workers, resume=args.resume, progress=not args.quiet)
+    results = run_experiment(
+        spec, Path(args.out), args.workers, resume=args.resume, progress=not args.quiet, ray_address=args.ray
+    )
     for r in results:
         print(format_summary(r.summary))
     print(f"{len(results)} runs in {args.out}/; `hggd-sim report {args.out}` writes the report")
@@ -233,10 +256,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a JSON object with cr, cfr, as")
     p.set_defaults(func=cmd_eval_offline)
 
+    p = sub.add_parser("train", help="train HGGD (GHM + NMG) on a dataset's train split")
+    p.add_argument("--data", required=True, help="dataset folder (hggd-sim dataset --out)")
+    p.add_argument("--out", required=True, help="run folder: last.pt, model.pt, losses.csv, train.json")
+    p.add_argument("--epochs", type=int, default=3)
+    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--checkpoint-every", type=int, default=100, help="steps between last.pt writes")
+    p.add_argument(
+        "--max-steps", type=int, default=0, help="stop after this many steps (0: the epochs decide)"
+    )
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--no-fusion", action="store_true", help="ablation: no semantic-to-point fusion")
+    p.add_argument("--single-label", action="store_true", help="ablation: one-hot anchor targets")
+    p.add_argument("--uniform-anchors", action="store_true", help="ablation: no anchor shifting")
+    p.set_defaults(func=cmd_train)
+
     p = sub.add_parser("experiment", help="run every (task, policy) cell of an experiment TOML")
     p.add_argument("spec", help="experiment .toml, e.g. experiments/compare.toml")
     p.add_argument("--out", required=True, help="folder of the run directories <task>-<policy>/")
-    p.add_argument("--workers", type=int, default=1, help="worker processes per cell (spawned)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="worker processes per cell (spawned; default 1), or with --ray actors per cell "
+        "(default: one per CPU of the cluster)",
+    )
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        help='run the episodes on a Ray cluster: "local" starts one on this machine, "auto" joins '
+        'the one `ray start` started here, HOST:PORT joins a head node (needs pip install -e ".[ray]")',
+    )
     p.add_argument("--resume", action="store_true", help="continue a killed experiment in --out")
     p.add_argument("--tasks", help="comma-separated tasks, replacing the spec's")
     p.add_argument("--policies", help="comma-separated policies, replacing the spec's")

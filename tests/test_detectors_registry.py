@@ -164,11 +164,12 @@ def test_bad_values_name_the_nested_field(tmp_path, table, field):
 def test_unknown_names_list_the_valid_ones(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_policy("no-such-policy")
-    assert "antipodal, oracle, random" in str(info.value)
+    assert "antipodal, heatmap-4dof, hggd, oracle, random" in str(info.value)
     path = _write(tmp_path, 'detector = "gpd"\n')
     with pytest.raises(ConfigError) as info:
         load_policy(path)
-    assert info.value.field == "detector" and "antipodal, oracle, random" in str(info.value)
+    assert info.value.field == "detector"
+    assert "antipodal, heatmap-4dof, hggd, oracle, random" in str(info.value)
     with pytest.raises(ConfigError, match="missing"):
         load_policy(_write(tmp_path, 'name = "x"\n'))
     with pytest.raises(ConfigError) as info:

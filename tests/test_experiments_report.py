@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from hggd_sim.experiments.report import find_runs, load_run, write_report
+from hggd_sim.experiments.report import find_offline, find_runs, load_run, write_report
 from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp, EndReason, EpisodeRecord
 from hggd_sim.protocol.store import RunConfig
 
@@ -104,6 +104,17 @@ def test_report_tables_and_plots(tmp_path):
         assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def _offline(policy, privileged, curve):
+    """An eval-offline JSON as `hggd-sim eval-offline --json` writes it; curve: (k, cr, cfr, as) rows."""
+    from hggd_sim.labels.evaluate import OfflineReport
+    from hggd_sim.labels.metrics import OfflineMetrics
+
+    metrics = [OfflineMetrics(cr, cfr, as_, 40, 8 * k) for k, cr, cfr, as_ in curve]
+    ks = tuple(k for k, *_ in curve)
+    report = OfflineReport(metrics[-1], metrics, ks, 8, policy, privileged, "data/test", "test", 3)
+    return json.dumps(report.to_json())
+
+
 def test_report_includes_offline_results(tmp_path):
     root = tmp_path / "results"
     _write_run(
@@ -114,9 +125,40 @@ def test_report_includes_offline_results(tmp_path):
         ROWS,
         _episodes("tiny", "random"),
     )
+    # an older file: metrics only, no policy and no curve points
     (root / "tiny-random" / "offline_eval_test.json").write_text(
         json.dumps({"cr": 0.5, "cfr": 0.25, "as": 0.125, "n_labels": 3, "n_predictions": 4, "views": 8})
     )
+    legacy = "| offline_eval_test | - | - | 8 | 0.500 | 0.250 | 0.125 | tiny-random/offline_eval_test.json |"
     text = write_report(root, tmp_path / "out").read_text()
-    assert "| tiny-random/offline_eval_test.json | 8 | 0.500 | 0.250 | 0.125 |" in text
+    assert legacy in text
+    assert "No curve points" in text and not (tmp_path / "out" / "offline_cfr_vs_cr.png").exists()
     assert (tmp_path / "out" / "outcomes.png").stat().st_size > 0
+
+    offline = root / "offline"
+    offline.mkdir()
+    # CR rises with k while CFR and AS fall, as in the HGGD paper's curves (the last k holds all)
+    (offline / "offline_eval_oracle.json").write_text(
+        _offline("oracle", True, [(1, 0.1, 1.0, 0.9), (10, 0.5, 0.95, 0.8), (100, 0.8, 0.9, 0.7)])
+    )
+    (offline / "offline_eval_antipodal.json").write_text(
+        _offline("antipodal", False, [(1, 0.05, 0.9, 0.6), (10, 0.2, 0.85, 0.5), (100, 0.4, np.nan, 0.4)])
+    )
+    text = write_report(root, tmp_path / "out").read_text()
+    rows = [
+        "| antipodal | data/test | test | 8 | 0.400 | - | 0.400 | offline/offline_eval_antipodal.json |",
+        "| oracle (privileged) | data/test | test | 8 | 0.800 | 0.900 | 0.700 "
+        "| offline/offline_eval_oracle.json |",
+        legacy,
+    ]
+    assert "\n".join(rows) in text  # sorted by file path
+    assert "k = 1, 10, 100" in text and "No curve points" not in text
+    for name in ("offline_cfr_vs_cr.png", "offline_as_vs_cr.png"):
+        assert f"]({name})" in text
+        data = (tmp_path / "out" / name).read_bytes()
+        assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
+
+    result = find_offline(root)[0]
+    assert (result.policy, result.privileged, result.split) == ("antipodal", False, "test")
+    assert [(p.k, p.cr, p.as_) for p in result.curve] == [(1, 0.05, 0.6), (10, 0.2, 0.5), (100, 0.4, 0.4)]
+    assert np.isnan(result.curve[-1].cfr)

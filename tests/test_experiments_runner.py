@@ -31,10 +31,12 @@ def _spec_file(tmp_path, body):
 
 def test_spec_loads_and_names_bad_fields(tmp_path):
     spec = load_experiment(REPO_ROOT / "experiments" / "compare.toml")
-    assert spec.tasks == ("pile", "packed") and spec.policies == ("oracle", "antipodal", "random")
+    assert spec.tasks == ("pile", "packed")
+    assert spec.policies == ("hggd", "heatmap-4dof", "antipodal", "random", "oracle")
     assert (spec.objects, spec.episodes, spec.seed) == ("ycb-test", 30, 0)
     cells = experiment_cells(spec.with_overrides(tasks=("packed",), episodes=2), tmp_path)
-    assert [c.out.name for c in cells] == ["packed-oracle", "packed-antipodal", "packed-random"]
+    names = ["hggd", "heatmap-4dof", "antipodal", "random", "oracle"]
+    assert [c.out.name for c in cells] == [f"packed-{n}" for n in names]
     assert all(c.task.scene.objects == "ycb-test" for c in cells)
     for body, field in [
         ('tasks = ["TASK"]\npolicies = []', "policies"),

@@ -13,6 +13,7 @@ from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.nms import (
     DETECTOR_NMS,
     LABEL_NMS,
+    NmsThresholds,
     grasp_nms,
     nms_indices,
     quaternion_distance,
@@ -58,6 +59,10 @@ def _grasps(rotations, centers, scores) -> Grasps:
     return Grasps(T, np.full(len(scores), 0.05), np.asarray(scores, float))
 
 
+#: The HGGD authors' label thresholds (this project's labels use LABEL_NMS, 1 cm / 30 degrees).
+TWO_CM_60 = NmsThresholds(0.02, float(np.radians(60.0)))
+
+
 def test_symmetric_duplicates_are_suppressed_distant_ones_kept():
     I3 = np.eye(3)
     T0 = make_T(I3, [0.0, 0.0, 0.0])
@@ -81,17 +86,19 @@ def test_symmetric_duplicates_are_suppressed_distant_ones_kept():
     ]
     scores = [1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4]
     g = _grasps(rotations, centers, scores)
-    np.testing.assert_array_equal(nms_indices(g.T_world_grasp, g.score), [0, 2, 3, 6])
+    np.testing.assert_array_equal(nms_indices(g.T_world_grasp, g.score, TWO_CM_60), [0, 2, 3, 6])
     # HGGD's detector thresholds: 3 cm / 30 degrees; 50 degrees apart is no duplicate there.
     np.testing.assert_array_equal(nms_indices(g.T_world_grasp, g.score, DETECTOR_NMS), [0, 2, 3, 4])
     # Order comes from the scores, not the input order.
     shuffled = g[np.array([6, 5, 4, 3, 2, 1, 0])]
-    kept = grasp_nms(shuffled, LABEL_NMS)
+    kept = grasp_nms(shuffled, TWO_CM_60)
     np.testing.assert_allclose(kept.score, [1.0, 0.8, 0.7, 0.4])
+    # The labels' 1 cm / 30 degrees keeps 4 (50 degrees) and 5 (1 cm is not < 1 cm) too.
+    np.testing.assert_array_equal(nms_indices(g.T_world_grasp, g.score, LABEL_NMS), [0, 2, 3, 4, 5, 6])
 
 
 def test_greedy_suppression_does_not_chain():
     # B is within 2 cm of A, C within 2 cm of B but 3 cm from A: A and C survive.
     g = _grasps([np.eye(3)] * 3, [[0, 0, 0], [0.015, 0, 0], [0.03, 0, 0]], [0.9, 0.8, 0.7])
-    np.testing.assert_array_equal(nms_indices(g.T_world_grasp, g.score), [0, 2])
+    np.testing.assert_array_equal(nms_indices(g.T_world_grasp, g.score, TWO_CM_60), [0, 2])
     assert len(grasp_nms(Grasps.empty())) == 0

@@ -75,8 +75,15 @@ class ObservedCloud:
 def cropped_world_points(obs: Observation, settings: CloudSettings, limits: ExecutionLimits) -> np.ndarray:
     """(N, 3) float64 world points of the valid pixels inside the workspace box."""
     points, _ = depth_to_points(obs.depth_m, obs.K)
-    T = obs.T_world_camera.astype(np.float32)
-    world = points @ T[:3, :3].T + T[:3, 3]
+    return crop_to_workspace(points, obs.T_world_camera, settings, limits)
+
+
+def crop_to_workspace(
+    points_camera: np.ndarray, T_world_camera: np.ndarray, settings: CloudSettings, limits: ExecutionLimits
+) -> np.ndarray:
+    """(N, 3) float64 world points of camera-frame points inside the workspace box."""
+    T = np.asarray(T_world_camera).astype(np.float32)
+    world = np.asarray(points_camera, dtype=np.float32) @ T[:3, :3].T + T[:3, 3]
     offset = world[:, :2] - np.asarray(limits.workspace_center_xy, dtype=np.float32)
     height = world[:, 2] - limits.table_top_z
     keep = (

@@ -36,6 +36,8 @@ from hggd_sim.paths import POLICIES_DIR
 #: Registered detectors: name -> "module:Class", imported only when used.
 DETECTORS: dict[str, str] = {
     "antipodal": "hggd_sim.detectors.antipodal:AntipodalDetector",
+    "heatmap-4dof": "hggd_sim.detectors.hggd.detector:Heatmap4DofDetector",
+    "hggd": "hggd_sim.detectors.hggd.detector:HggdDetector",
     "oracle": "hggd_sim.detectors.oracle:OracleDetector",
     "random": "hggd_sim.detectors.random:RandomDetector",
 }

@@ -5,12 +5,14 @@ A run directory is any folder holding ``config.json`` and ``episodes.jsonl`` (se
 :func:`hggd_sim.protocol.metrics.summarize` (attempt rows of unfinished episodes are left
 out), so a report never trusts a stale ``summary.json``. Offline evaluations are JSON files
 named ``offline_eval*.json`` (the output of ``hggd-sim eval-offline --json``) anywhere under
-the folder.
+the folder (:mod:`hggd_sim.experiments.offline_results`).
 
 Written files (into the folder, or ``out`` if given):
     report.md              per-task metric tables, the failure breakdown, offline results;
     success_rate.png       grasp success rate with 95 % Wilson intervals, per task and policy;
-    outcomes.png           attempts per outcome, a stacked bar per (task, policy) cell.
+    outcomes.png           attempts per outcome, a stacked bar per (task, policy) cell;
+    offline_cfr_vs_cr.png  CFR against CR over the top-k grasps, per offline evaluation
+    offline_as_vs_cr.png   and AS against CR (both only where the files hold curve points).
 """
 
 from __future__ import annotations
@@ -20,6 +22,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hggd_sim.errors import HggdSimError
+from hggd_sim.experiments.offline_results import (
+    OfflineResult,
+    find_offline,
+    offline_markdown,
+    plot_offline_curves,
+)
 from hggd_sim.protocol.metrics import Summary, summarize
 from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
@@ -28,7 +36,6 @@ from hggd_sim.protocol.store import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, R
 REPORT_FILE = "report.md"
 SUCCESS_PNG = "success_rate.png"
 OUTCOMES_PNG = "outcomes.png"
-OFFLINE_GLOB = "offline_eval*.json"
 
 
 @dataclass(frozen=True)
@@ -53,17 +60,6 @@ class RunResult:
         return f"{self.config.policy} (privileged)" if self.privileged else self.config.policy
 
 
-@dataclass(frozen=True)
-class OfflineResult:
-    """One offline-evaluation JSON (cr, cfr, as of a policy on a dataset split)."""
-
-    path: Path
-    cr: float
-    cfr: float
-    as_: float
-    views: int | None
-
-
 def find_runs(root: Path) -> list[Path]:
     """Sorted run directories under ``root`` (``root`` itself included)."""
     root = Path(root)
@@ -83,20 +79,6 @@ def load_run(path: Path) -> RunResult:
     return RunResult(path, config, summary, _is_privileged(config))
 
 
-def find_offline(root: Path) -> list[OfflineResult]:
-    """Sorted offline-evaluation results under ``root``."""
-    out = []
-    for p in sorted(Path(root).rglob(OFFLINE_GLOB)):
-        data = json.loads(p.read_text())
-        try:
-            out.append(
-                OfflineResult(p, float(data["cr"]), float(data["cfr"]), float(data["as"]), data.get("views"))
-            )
-        except (KeyError, TypeError, ValueError) as e:
-            raise HggdSimError(f"{p}: not an offline evaluation (needs cr, cfr, as): {e}") from None
-    return out
-
-
 def write_report(root: Path, out: Path | None = None) -> Path:
     """Write ``report.md`` and the PNGs for every run under ``root``; returns the report path."""
     root = Path(root)
@@ -107,13 +89,18 @@ def write_report(root: Path, out: Path | None = None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     plot_success(runs, out / SUCCESS_PNG)
     plot_outcomes(runs, out / OUTCOMES_PNG)
-    text = render_markdown(runs, find_offline(root), root)
+    offline = find_offline(root)
+    plotted = plot_offline_curves(offline, out)
+    text = render_markdown(runs, offline, root, plotted)
     path = out / REPORT_FILE
     path.write_text(text)
     return path
 
 
-def render_markdown(runs: list[RunResult], offline: list[OfflineResult], root: Path) -> str:
+def render_markdown(
+    runs: list[RunResult], offline: list[OfflineResult], root: Path, plotted: bool = False
+) -> str:
+    """The text of report.md; ``plotted``: the offline curve PNGs were written beside it."""
     lines = [f"# Benchmark report: {root.name}", ""]
     lines += [
         "Grasp success rate = successes / executed attempts (no_grasp and sim_error excluded), "
@@ -148,15 +135,8 @@ def render_markdown(runs: list[RunResult], offline: list[OfflineResult], root: P
         counts = " | ".join(str(r.summary.outcomes.get(o, 0)) for o in outcomes)
         lines.append(f"| {r.config.task} | {r.label} | {counts} |")
     lines += ["", f"![success rate]({SUCCESS_PNG})", "", f"![outcomes]({OUTCOMES_PNG})", ""]
-    lines += ["## Offline evaluation", ""]
-    if offline:
-        lines += ["| file | views | CR | CFR | AS |", "|---|---|---|---|---|"]
-        for o in offline:
-            views = "-" if o.views is None else str(o.views)
-            lines.append(f"| {o.path.relative_to(root)} | {views} | {o.cr:.3f} | {o.cfr:.3f} | {o.as_:.3f} |")
-    else:
-        lines.append(f"No offline-evaluation results (`{OFFLINE_GLOB}`) in this folder.")
-    lines += ["", "Run directories: " + ", ".join(f"`{r.path.relative_to(root)}`" for r in runs), ""]
+    lines += offline_markdown(offline, root, plotted)
+    lines += ["Run directories: " + ", ".join(f"`{r.path.relative_to(root)}`" for r in runs), ""]
     return "\n".join(lines)
 
 

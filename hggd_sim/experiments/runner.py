@@ -1,5 +1,5 @@
 """Run an experiment: every (task, policy) cell into ``OUT/<task>-<policy>/``, optionally sharded
-over worker processes.
+over worker processes or over a Ray cluster.
 
 With ``workers == 1`` a cell is exactly ``hggd-sim run`` (:func:`hggd_sim.protocol.runner.run`).
 With ``workers > 1`` its unfinished episodes are spread over a ``ProcessPoolExecutor`` with the
@@ -10,11 +10,16 @@ them into the run store, an episode's attempt rows then its episode row, as each
 finishes. An episode is finished only once its episode row is written, so a killed
 experiment resumes (``resume=True``) without losing or duplicating a finished episode.
 Rows are in completion order; their content does not depend on the number of workers.
+
+With ``ray_address`` set, the same per-episode function (:func:`episode_rows`) runs in Ray
+actors instead (:mod:`hggd_sim.experiments.ray_backend`, Ray an optional extra).
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
+import sys
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,10 +68,23 @@ def experiment_cells(spec: ExperimentSpec, out: Path) -> list[Cell]:
 
 
 def run_experiment(
-    spec: ExperimentSpec, out: Path, workers: int = 1, resume: bool = False, progress: bool = True
+    spec: ExperimentSpec,
+    out: Path,
+    workers: int | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    ray_address: str | None = None,
 ) -> list[CellResult]:
-    """Run (or resume) every cell of ``spec`` under ``out``; returns the cells' summaries."""
-    if workers < 1:
+    """Run (or resume) every cell of ``spec`` under ``out``; returns the cells' summaries.
+
+    Args:
+        workers: worker processes per cell (None: 1), or with ``ray_address`` Ray actors per
+            cell (None: one per CPU of the cluster).
+        ray_address: run the episodes on the Ray cluster at this address ("local" starts a
+            local instance, see :func:`hggd_sim.experiments.ray_backend.ray_connection`);
+            None uses the process pool.
+    """
+    if workers is not None and workers < 1:
         raise HggdSimError(f"workers must be at least 1, got {workers}")
     cells = experiment_cells(spec, out)
     if not resume:
@@ -76,11 +94,18 @@ def run_experiment(
                 f"{taken[0]} already holds a run: pass --resume to continue the experiment, "
                 "or choose another --out"
             )
-    results = []
-    for cell in cells:
-        summary = run_cell(cell, spec.episodes, spec.seed, workers, resume=True, progress=progress)
-        results.append(CellResult(cell, summary))
-    return results
+    if ray_address is None:
+        return [
+            CellResult(cell, run_cell(cell, spec.episodes, spec.seed, workers or 1, True, progress))
+            for cell in cells
+        ]
+    from hggd_sim.experiments.ray_backend import ray_connection, run_cell_ray
+
+    with ray_connection(ray_address):
+        return [
+            CellResult(cell, run_cell_ray(cell, spec.episodes, spec.seed, workers, True, progress))
+            for cell in cells
+        ]
 
 
 def run_cell(
@@ -109,18 +134,14 @@ def run_cell(
             max_workers=min(workers, len(todo)),
             mp_context=context,
             initializer=_init_worker,
-            initargs=(cell.task, cell.policy),
+            initargs=(cell.task, cell.policy, workers),
         ) as pool:
             pending: set[Future] = {pool.submit(_worker_episode, i, episode_seed(seed, i)) for i in todo}
             try:
                 while pending:
                     done, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for future in sorted(done, key=lambda f: f.result()[1].episode):
-                        attempts, record = future.result()
-                        for attempt in attempts:
-                            store.append_attempt(attempt)
-                        store.append_episode(record)
-                        store.write_summary()
+                        append_episode_rows(store, *future.result())
                         bar.update(1)
             except BaseException:
                 for future in pending:
@@ -130,18 +151,38 @@ def run_cell(
         return store.write_summary()
 
 
+def episode_setup(task: TaskSpec, policy: PolicySpec) -> EpisodeSetup:
+    """What a worker builds once per cell: the detector and the object pool."""
+    return EpisodeSetup(task, policy.name, make_detector(policy), ObjectPool.from_recipe(task.scene))
+
+
+def episode_rows(setup: EpisodeSetup, episode: int, seed: int) -> tuple[list[AttemptRecord], EpisodeRecord]:
+    """Run one episode without recording; its attempt rows and its episode row."""
+    attempts: list[AttemptRecord] = []
+    record = run_episode(setup, episode, seed, attempts.append, None)
+    return attempts, record
+
+
+def append_episode_rows(store: RunStore, attempts: list[AttemptRecord], record: EpisodeRecord) -> None:
+    """Write one finished episode: its attempt rows, then its episode row, then the summary."""
+    for attempt in attempts:
+        store.append_attempt(attempt)
+    store.append_episode(record)
+    store.write_summary()
+
+
 #: The per-process episode setup of a worker, built once by :func:`_init_worker`.
 _SETUP: EpisodeSetup | None = None
 
 
-def _init_worker(task: TaskSpec, policy: PolicySpec) -> None:
+def _init_worker(task: TaskSpec, policy: PolicySpec, workers: int = 1) -> None:
     global _SETUP
-    _SETUP = EpisodeSetup(task, policy.name, make_detector(policy), ObjectPool.from_recipe(task.scene))
+    _SETUP = episode_setup(task, policy)
+    if "torch" in sys.modules:  # a torch detector (hggd): share the cores, do not oversubscribe
+        sys.modules["torch"].set_num_threads(max(1, (os.cpu_count() or 1) // workers))
 
 
 def _worker_episode(episode: int, seed: int) -> tuple[list[AttemptRecord], EpisodeRecord]:
     if _SETUP is None:
         raise HggdSimError("worker process used before its initializer ran")
-    attempts: list[AttemptRecord] = []
-    record = run_episode(_SETUP, episode, seed, attempts.append, None)
-    return attempts, record
+    return episode_rows(_SETUP, episode, seed)

@@ -3,7 +3,7 @@
 Two grasps are duplicates when their centres are within a translation threshold AND their
 rotations within an angle threshold, the angle taken as the minimum over the grasp and its
 symmetric twin (rotated by pi about the approach axis), since the 2F-85 looks the same.
-Defaults follow the labels (2 cm / 60 degrees); HGGD's detector uses 3 cm / 30 degrees
+Defaults follow the labels (1 cm / 30 degrees, see LABEL_NMS); HGGD's detector uses 3 cm / 30 degrees
 (:data:`DETECTOR_NMS`).
 """
 
@@ -25,7 +25,10 @@ class NmsThresholds:
     rotation_rad: float = float(np.radians(60.0))
 
 
-LABEL_NMS = NmsThresholds(0.02, float(np.radians(60.0)))
+#: Scene-label NMS. The HGGD authors used 2 cm / 60 degrees; in this project's tight 6-8
+#: object piles that leaves only 8-16 labels per scene (measured on seeded pile and packed
+#: scenes), too sparse for the heatmap targets, so labels keep 1 cm / 30 degrees (13-52).
+LABEL_NMS = NmsThresholds(0.01, float(np.radians(30.0)))
 DETECTOR_NMS = NmsThresholds(0.03, float(np.radians(30.0)))
 
 

@@ -41,17 +41,39 @@ CURVE_KS = (1, 5, 10, 20, 50, 100)
 
 @dataclass(frozen=True)
 class OfflineReport:
-    """Attributes: metrics (all predictions), curves (pooled at each k of ``ks``), ks, views."""
+    """One policy's offline evaluation on a dataset split.
+
+    Attributes:
+        metrics: CR, CFR and AS of all predictions.
+        curves: the pooled metrics of the top-k predictions at each k of ``ks`` (CFR and AS
+            against CR as k grows, the HGGD paper's curves).
+        ks: the k of each curve point (CURVE_KS by default).
+        views: views evaluated.
+        policy: the policy name.
+        privileged: whether its detector saw the true scene.
+        data: the dataset folder, as given.
+        split: the split evaluated.
+        seed: the seed of the detector's rng.
+    """
 
     metrics: OfflineMetrics
     curves: list[OfflineMetrics]
     ks: tuple[int, ...]
     views: int
+    policy: str = ""
+    privileged: bool = False
+    data: str = ""
+    split: str = ""
+    seed: int = 0
 
     def to_json(self) -> dict:
+        """``cr``, ``cfr``, ``as``, ``n_labels``, ``n_predictions``, ``views``, ``curves`` (a list
+        of those at each ``k``), ``policy``, ``privileged``, ``data``, ``split``, ``seed``."""
         out = self.metrics.to_json()
         out["views"] = self.views
         out["curves"] = [{"k": k, **m.to_json()} for k, m in zip(self.ks, self.curves, strict=True)]
+        out.update(policy=self.policy, privileged=self.privileged, data=self.data, split=self.split)
+        out["seed"] = self.seed
         return out
 
 
@@ -91,7 +113,8 @@ def evaluate_offline(
     """Run the policy's detector on every view of the split and pool CR, CFR and AS."""
     from hggd_sim.detectors.registry import load_policy, make_detector
 
-    detector = make_detector(load_policy(policy_name))
+    policy = load_policy(policy_name)
+    detector = make_detector(policy)
     dirs = scene_dirs(Path(data_dir), split)
     if not dirs:
         raise HggdSimError(f"{data_dir}: no finished scenes in split '{split}'")
@@ -109,4 +132,14 @@ def evaluate_offline(
             rng = np.random.default_rng(np.random.SeedSequence([seed, k, j]))
             predictions = detector.detect(obs, rng)
             judgements.append(judge(labels, predictions, geometry))
-    return OfflineReport(pooled(judgements), metric_curves(judgements, ks), tuple(ks), len(judgements))
+    return OfflineReport(
+        pooled(judgements),
+        metric_curves(judgements, ks),
+        tuple(ks),
+        len(judgements),
+        policy=policy.name,
+        privileged=bool(detector.privileged),
+        data=str(data_dir),
+        split=split,
+        seed=seed,
+    )

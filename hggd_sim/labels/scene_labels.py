@@ -5,7 +5,7 @@ For every active object of a scene, its object-frame grasps
 and checked exactly against the 2F-85 geometry (:func:`gripper_hull_collisions`): every
 active object's world hulls plus the table half-space, at the grasp width and fully open
 (``MAX_WIDTH_M``), as the executor approaches. The collision-free ones are reduced by grasp
-NMS (:data:`LABEL_NMS`, 2 cm / 60 degrees, gripper symmetry included) so each scene keeps a
+NMS (:data:`LABEL_NMS`, 1 cm / 30 degrees, gripper symmetry included) so each scene keeps a
 compact set, ranked by the force-closure quality, each carrying the index of its object.
 """
 
@@ -38,7 +38,7 @@ class SceneLabelConfig:
     Attributes:
         sampling: the per-object antipodal sampler (part of the object-grasp cache key).
         sample_seed: seed of the per-object sampling.
-        nms: duplicate thresholds (HGGD's labels: 2 cm / 60 degrees).
+        nms: duplicate thresholds (:data:`LABEL_NMS`, 1 cm / 30 degrees).
         max_labels: keep at most this many after NMS, best first (0: no limit).
         table_top_z: height of the table top, metres.
     """

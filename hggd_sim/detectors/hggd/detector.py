@@ -1,0 +1,250 @@
+"""The ``hggd`` and ``heatmap-4dof`` policies: a trained checkpoint as a non-privileged detector.
+
+``hggd`` (:class:`HggdDetector`), per observation:
+
+1. :func:`hggd_sim.detectors.hggd.model.predict`: preprocessing, GHM, region aggregation,
+   NMG and decoding (camera frame), under bfloat16 autocast on the CPU;
+2. ``filter``: to the world frame; widths clipped to the 2F-85's 85 mm; the execution
+   filters every geometric baseline uses (:mod:`hggd_sim.detectors.filters`: approach cone,
+   workspace, fingertips above the table while closing, moved back along the approach
+   where needed, no gripper box under the table);
+3. ``collision``: HGGD's check against the observed cloud (the scene cloud of step 1,
+   every valid pixel subsampled to 25,600 points, cropped to the workspace and voxelised):
+   the 2F-85-sized finger boxes and the approach corridor must hold no point,
+   and at least ``min_points_between`` points must lie between the jaws; and, as the
+   gripper approaches fully open, no point inside its exact open boxes (as ``antipodal``);
+4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score, the best ``max_grasps``.
+
+``heatmap-4dof`` (:class:`Heatmap4DofDetector`) is the planar method HGGD improves on: the
+same GHM, no NMG. Each heatmap centre becomes a top-down grasp: approach straight down,
+closing axis the image angle theta carried onto the table plane, centre at the observed
+point plus the predicted depth shift along the approach, width from the grid head, score
+the centre's heat.
+
+Both load the shipped checkpoint (``assets/checkpoints/hggd.pt``) unless ``checkpoint``
+names another; the model is loaded once per detector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hggd_sim.detectors.base import StageTimer
+from hggd_sim.detectors.cloud import CloudSettings, crop_to_workspace, cropped_world_points, voxel_downsample
+from hggd_sim.detectors.filters import ExecutionLimits, execution_mask, lift_to_clear_table, table_free
+from hggd_sim.detectors.gripper_cloud import gripper_box_point_counts
+from hggd_sim.detectors.hggd.config import InferenceConfig
+from hggd_sim.errors import ConfigError
+from hggd_sim.grasp.antipodal import AntipodalConfig
+from hggd_sim.grasp.collision import FingerBoxSpec, point_cloud_collisions
+from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.grasp.nms import DETECTOR_NMS, grasp_nms
+from hggd_sim.paths import ASSETS_DIR
+from hggd_sim.render.observation import Observation
+
+DEFAULT_CHECKPOINT = ASSETS_DIR / "checkpoints" / "hggd.pt"
+MIN_WIDTH_M = 0.005
+#: The labels' jaw width is the contact distance plus this (AntipodalConfig.width_margin_m).
+LABEL_WIDTH_MARGIN_M = AntipodalConfig().width_margin_m
+
+
+@dataclass(frozen=True)
+class HggdSettings:
+    """Settings of the ``hggd`` and ``heatmap-4dof`` detectors.
+
+    Attributes:
+        checkpoint: a ``.pt`` from ``hggd-sim train`` ("" = the shipped one); relative paths
+            are taken from the repository root.
+        inference: centre selection and decoding (k_center, ablation switches).
+        cloud: the collision cloud's crop and voxel (5 mm).
+        limits: the execution filters.
+        min_points_between: cloud points required between the jaws (HGGD: more than 2).
+        width_margin_m: added to each returned width (at most 85 mm) after the checks, which
+            use the predicted width (see :meth:`_finish`).
+        max_grasps: grasps returned at most.
+        bf16: bfloat16 autocast on the CPU (float32 if false).
+        fused_nmg: run NMG with its batch norms folded (:class:`FusedNMG`; same outputs).
+        threads: torch intra-op threads (0 keeps torch's default).
+    """
+
+    checkpoint: str = ""
+    inference: InferenceConfig = field(default_factory=InferenceConfig)
+    cloud: CloudSettings = field(default_factory=lambda: CloudSettings(voxel_m=0.005))
+    limits: ExecutionLimits = field(default_factory=ExecutionLimits)
+    min_points_between: int = 3
+    width_margin_m: float = 0.02
+    max_grasps: int = 50
+    bf16: bool = True
+    fused_nmg: bool = True
+    threads: int = 0
+
+    def validate(self) -> None:
+        self.inference.validate()
+        if self.max_grasps < 1:
+            raise ConfigError("", "max_grasps", "must be at least 1")
+        if self.threads < 0:
+            raise ConfigError("", "threads", "must be >= 0")
+
+    def checkpoint_path(self) -> Path:
+        from hggd_sim.paths import REPO_ROOT
+
+        if not self.checkpoint:
+            return DEFAULT_CHECKPOINT
+        path = Path(self.checkpoint).expanduser()
+        return path if path.is_absolute() else REPO_ROOT / path
+
+
+class _CheckpointDetector:
+    privileged = False
+    Settings = HggdSettings
+
+    def __init__(self, settings: HggdSettings | None = None) -> None:
+        import torch
+
+        from hggd_sim.detectors.hggd.model import load_checkpoint
+
+        self.settings = settings if settings is not None else HggdSettings()
+        if self.settings.threads:
+            torch.set_num_threads(self.settings.threads)
+        self.model, _ = load_checkpoint(self.settings.checkpoint_path())
+        self.model = self.model.to(memory_format=torch.channels_last)
+        from hggd_sim.detectors.hggd.nmg import FusedNMG
+
+        self.fused_nmg = FusedNMG(self.model.nmg) if self.settings.fused_nmg else None
+        self.last_timings: dict[str, float] = {}
+
+    def _finish(
+        self,
+        obs: Observation,
+        T: np.ndarray,
+        width: np.ndarray,
+        score: np.ndarray,
+        timer: StageTimer,
+        cloud_camera: np.ndarray | None = None,
+    ) -> Grasps:
+        """Filters, the cloud collision check (on ``cloud_camera`` if given, else on every
+        valid pixel) and NMS."""
+        s = self.settings
+        with timer.stage("filter"):
+            contact = np.maximum(width - LABEL_WIDTH_MARGIN_M, MIN_WIDTH_M)
+            width = np.clip(width, MIN_WIDTH_M, MAX_WIDTH_M)
+            keep = execution_mask(T, s.limits)
+            T, width, score, contact = T[keep], width[keep], score[keep], contact[keep]
+            # Grasps on low objects close with their fingertips at or under the table: move
+            # them back along the approach as far as the contacts stay on the pads. The
+            # contact width is the predicted jaw width less the labels' margin.
+            T, clear = lift_to_clear_table(T, contact, s.limits)
+            clear[clear] = table_free(T[clear], width[clear], s.limits)
+            T, width, score = T[clear], width[clear], score[clear]
+        with timer.stage("collision"):
+            if cloud_camera is None:
+                world = cropped_world_points(obs, s.cloud, s.limits)
+            else:
+                world = crop_to_workspace(cloud_camera, obs.T_world_camera, s.cloud, s.limits)
+            points = voxel_downsample(world, s.cloud.voxel_m)
+            ok = point_cloud_collisions(T, width, points, FingerBoxSpec.for_2f85()).accepted(
+                s.min_points_between
+            )
+            if ok.any():
+                from scipy.spatial import cKDTree
+
+                ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, cKDTree(points)) == 0
+            T, width, score = T[ok], width[ok], score[ok]
+        with timer.stage("nms"):
+            # The checks above used the predicted width: a grasp whose fingers would touch the
+            # observed object at that width is mis-centred and is rejected. The jaws are then
+            # asked to open wider than predicted, so that width errors do not put a finger
+            # into the object.
+            width = np.clip(width + s.width_margin_m, MIN_WIDTH_M, MAX_WIDTH_M)
+            result = grasp_nms(Grasps(T, width, score).sorted(), DETECTOR_NMS)[: s.max_grasps]
+        return result
+
+
+class HggdDetector(_CheckpointDetector):
+    """HGGD (GHM + NMG) from a trained checkpoint (non-privileged)."""
+
+    name = "hggd"
+
+    def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
+        from hggd_sim.detectors.hggd.model import predict
+
+        timer = StageTimer()
+        found, stages = predict(
+            self.model,
+            obs.rgb,
+            obs.depth_m,
+            obs.K,
+            self.settings.inference,
+            rng,
+            self.settings.bf16,
+            self.fused_nmg,
+        )
+        timer.timings.update(stages)
+        T = np.asarray(obs.T_world_camera, dtype=np.float64) @ found.T_camera_grasp
+        result = self._finish(obs, T, found.width_m, found.score, timer, found.cloud_camera)
+        self.last_timings = timer.timings
+        return result
+
+
+class Heatmap4DofDetector(_CheckpointDetector):
+    """The GHM alone, as top-down planar grasps (non-privileged)."""
+
+    name = "heatmap-4dof"
+
+    def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
+        import torch
+
+        from hggd_sim.detectors.hggd.ghm import preprocess
+        from hggd_sim.detectors.hggd.model import flush_denormals, ghm_numpy
+        from hggd_sim.detectors.hggd.regions import blurred_heat, decode_grid, lift_centres, select_centres
+
+        s, timer, mc = self.settings, StageTimer(), self.model.config
+        with timer.stage("preprocess"):
+            x = torch.from_numpy(preprocess(obs.rgb, obs.depth_m))[None].contiguous(
+                memory_format=torch.channels_last
+            )
+        with (
+            timer.stage("ghm"),
+            flush_denormals(),
+            torch.inference_mode(),
+            torch.autocast("cpu", torch.bfloat16, enabled=s.bf16),
+        ):
+            heat_logits, heads = ghm_numpy(self.model.ghm(x), 0)
+        with timer.stage("decode"):
+            grid = decode_grid(*heads, mc)[:3]
+            heat = blurred_heat(heat_logits, s.inference.blur_kernel)
+            centres = select_centres(heat, grid, obs.depth_m, s.inference.k_center, mc, s.inference, rng)
+            T = top_down_grasps(centres, obs)
+            width = centres.width_px * _centre_depth(centres, obs) / obs.K[0, 0]
+        result = self._finish(obs, T, width, centres.heat.astype(np.float64), timer)
+        self.last_timings = timer.timings
+        del lift_centres
+        return result
+
+
+def _centre_depth(centres, obs: Observation) -> np.ndarray:
+    surface = obs.depth_m[centres.v.astype(int), centres.u.astype(int)].astype(np.float64)
+    return surface + centres.depth_shift_m
+
+
+def top_down_grasps(centres, obs: Observation) -> np.ndarray:
+    """(M, 4, 4) world grasps: approach -z, closing along theta carried to the table plane."""
+    from hggd_sim.detectors.hggd.regions import lift_centres
+
+    centre_m, R0, _ = lift_centres(centres, obs.depth_m, obs.K)
+    T_wc = np.asarray(obs.T_world_camera, dtype=np.float64)
+    surface = T_wc[:3, :3] @ (centre_m - R0[:, :, 0] * centres.depth_shift_m[:, None]).T + T_wc[:3, 3:4]
+    closing = (T_wc[:3, :3] @ R0[:, :, 1].T).T
+    closing[:, 2] = 0.0
+    norm = np.linalg.norm(closing, axis=1, keepdims=True)
+    closing = np.where(norm > 1e-9, closing / np.maximum(norm, 1e-12), [1.0, 0.0, 0.0])
+    x = np.tile([0.0, 0.0, -1.0], (len(centres), 1))
+    z = np.cross(x, closing)
+    T = np.zeros((len(centres), 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, 3, 3] = x, closing, z, 1.0
+    T[:, :3, 3] = surface.T + x * np.abs(centres.depth_shift_m)[:, None]
+    return T

@@ -1,0 +1,410 @@
+"""``hggd-sim train``: joint end-to-end training of GHM + NMG on a ``hggd-sim dataset``.
+
+One step takes a batch of views: the GHM's losses on the heatmap and grid targets; then,
+per view, NMG regions around (a) the ``k_center_train`` best centres the GHM predicts (as
+the authors train) and (b) ``gt_centres`` centres taken at random label centres with the
+labels' own 2-D attributes, so that NMG gets useful regions before the heatmap is good
+(the authors' GPU run could afford 15 epochs of poor early centres; a CPU run cannot).
+Region targets are computed with the current anchors; matched label angles feed anchor
+shifting during the first ``shift_epochs`` epochs.
+
+Optimiser: AdamW (weight decay 1e-2), linear warm-up then cosine decay to 5 % of ``lr``,
+gradient clipping by value 1. On the CPU the forward passes run under bfloat16 autocast
+(the losses in float32), with denormal floats flushed to zero (they made steps several times
+slower). Every run folder holds:
+
+* ``last.pt``: model, optimiser, scheduler, step, epoch and anchor state, written
+  atomically every ``checkpoint_every`` steps and at the end (``--resume`` continues from
+  it: the data order is a function of (seed, epoch) and the per-step randomness of
+  (seed, step), so a resumed run continues the same sequence);
+* ``model.pt``: the final weights only (what the ``hggd`` policy loads);
+* ``losses.csv``: one row per step; ``train-<first step>.rrd``: the same as rerun scalars;
+* ``train.json``: the configs, the data, the hardware and the wall time.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from hggd_sim.atomic import atomic_write_json
+from hggd_sim.detectors.hggd.config import InferenceConfig, ModelConfig
+from hggd_sim.detectors.hggd.data import TrainView, ViewDataset
+from hggd_sim.detectors.hggd.losses import WEIGHTS, focal_loss, heatmap_loss, masked_smooth_l1
+from hggd_sim.detectors.hggd.model import (
+    HGGD,
+    flush_denormals,
+    ghm_numpy,
+    grasp2d_features,
+    load_checkpoint,
+    save_checkpoint,
+)
+from hggd_sim.detectors.hggd.regions import (
+    Centres,
+    blurred_heat,
+    decode_grid,
+    gather_regions,
+    lift_centres,
+    scene_cloud,
+    select_centres,
+)
+from hggd_sim.detectors.hggd.targets import one_hot_targets, region_targets
+from hggd_sim.errors import ConfigError, HggdSimError
+
+LOSS_COLUMNS = (
+    "step",
+    "epoch",
+    "lr",
+    "total",
+    "heatmap",
+    "theta_cls",
+    "regression",
+    "anchor",
+    "offset",
+    "regions",
+    "seconds",
+)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings.
+
+    Attributes:
+        epochs: passes over the train split.
+        batch_size: views per step.
+        lr, weight_decay: AdamW.
+        warmup_steps: linear warm-up of the learning rate.
+        clip_value: gradients are clipped to +- this.
+        checkpoint_every: steps between ``last.pt`` writes.
+        k_center_train: predicted centres per view for NMG (the authors: 128).
+        gt_centres: label centres per view for NMG (see the module docstring).
+        shift_epochs: anchor shifting runs during this many first epochs.
+        bf16: bfloat16 autocast for the forward passes on the CPU.
+        seed: everything random derives from it.
+        max_steps: stop after this many steps in all (0: the epochs decide).
+    """
+
+    epochs: int = 3
+    batch_size: int = 4
+    lr: float = 2e-3
+    weight_decay: float = 1e-2
+    warmup_steps: int = 50
+    clip_value: float = 1.0
+    checkpoint_every: int = 100
+    k_center_train: int = 6
+    gt_centres: int = 6
+    shift_epochs: int = 1
+    bf16: bool = True
+    seed: int = 0
+    max_steps: int = 0
+
+    def validate(self) -> None:
+        for name in ("epochs", "batch_size", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError("", name, "must be at least 1")
+        if self.lr <= 0:
+            raise ConfigError("", "lr", "must be positive")
+        if self.k_center_train < 0 or self.gt_centres < 0:
+            raise ConfigError("", "k_center_train/gt_centres", "must be >= 0")
+
+
+@dataclass
+class StepResult:
+    losses: dict[str, float] = field(default_factory=dict)
+    regions: int = 0
+
+
+def _stack(views: list[TrainView], key) -> torch.Tensor:
+    return torch.from_numpy(np.stack([key(v) for v in views]))
+
+
+def _label_centres(view: TrainView, n: int, config: ModelConfig, rng: np.random.Generator) -> Centres:
+    t = view.labels.tuples
+    if n == 0 or len(t) == 0:
+        return Centres(*(np.zeros(0) for _ in range(6)))
+    pick = rng.choice(len(t), size=min(n, len(t)), replace=False)
+    u = np.clip(np.rint(t.u[pick]), 0, config.width - 1)
+    v = np.clip(np.rint(t.v[pick]), 0, config.height - 1)
+    half = 0.5 * config.depth_scale_m
+    w_lo, w_hi = config.width_unit_px * math.exp(-1.0), config.width_unit_px * math.exp(1.0)
+    return Centres(
+        u,
+        v,
+        t.theta[pick],
+        np.clip(t.depth_offset_m[pick], -half, half),
+        np.clip(t.width_px[pick], w_lo, w_hi),
+        np.ones(len(pick)),
+    )
+
+
+def training_step(
+    model: HGGD, views: list[TrainView], config: TrainConfig, rng: np.random.Generator, shift_anchors: bool
+) -> tuple[torch.Tensor, StepResult]:
+    """The total loss of one batch (not yet backpropagated) and its parts."""
+    mc = model.config
+    device = next(model.parameters()).device
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_bf16(config, device))
+    x = _stack(views, lambda v: v.input).to(device)
+    if use_bf16(config, device):
+        x = x.contiguous(memory_format=torch.channels_last)
+    with autocast:
+        out = model.ghm(x)
+    heat_t = _stack(views, lambda v: v.heatmap[None]).to(device)
+    grid = {
+        k: _stack(views, lambda v, k=k: getattr(v.grid, k)).to(device)
+        for k in ("cls", "theta_offset", "width", "depth", "mask")
+    }
+    mask = grid["mask"]
+    parts = {
+        "heatmap": heatmap_loss(out["heatmap"], heat_t),
+        "theta_cls": focal_loss(out["theta_cls"], grid["cls"], per_positive=True),
+        "regression": masked_smooth_l1(out["theta_offset"], grid["theta_offset"], mask)
+        + masked_smooth_l1(out["width_offset"], grid["width"], mask)
+        + masked_smooth_l1(out["depth_offset"], grid["depth"], mask),
+    }
+    # NMG regions, from predicted and label centres.
+    gamma_a, beta_a = model.nmg.anchors.angles()
+    infer = InferenceConfig()
+    batch = {k: [] for k in ("image", "points", "fusion", "grasp2d", "soft", "offset", "offset_mask")}
+    matched = []
+    for b, view in enumerate(views):
+        heat_logits, heads = ghm_numpy({k: v.detach() for k, v in out.items()}, b)
+        centres = (
+            select_centres(
+                blurred_heat(heat_logits, infer.blur_kernel),
+                decode_grid(*heads, mc)[:3],
+                view.depth_m,
+                config.k_center_train,
+                mc,
+                infer,
+                rng,
+            )
+            if config.k_center_train
+            else Centres(*(np.zeros(0) for _ in range(6)))
+        )
+        centres = Centres.concatenate([centres, _label_centres(view, config.gt_centres, mc, rng)])
+        centres = centres[view.depth_m[centres.v.astype(int), centres.u.astype(int)] > 0]
+        if len(centres) == 0:
+            continue
+        centre_m, R0, width_m = lift_centres(centres, view.depth_m, view.K)
+        regions = gather_regions(scene_cloud(view.depth_m, view.K, mc, rng), centre_m, R0, width_m, mc, rng)
+        if not regions.keep.any():
+            continue
+        kept = centres[regions.keep]
+        tg = region_targets(
+            centre_m[regions.keep], R0[regions.keep], view.label_T_camera, gamma_a, beta_a, mc
+        )
+        matched.append(tg.matched)
+        n = len(kept)
+        batch["image"].append(np.full(n, b))
+        batch["points"].append(regions.points)
+        batch["fusion"].append(regions.fusion_index)
+        batch["grasp2d"].append(grasp2d_features(kept, mc))
+        batch["soft"].append(tg.soft if mc.multi_label else one_hot_targets(tg.soft))
+        batch["offset"].append(tg.offset)
+        batch["offset_mask"].append(tg.offset_mask)
+    result = StepResult()
+    if batch["image"]:
+        cat = {k: torch.from_numpy(np.concatenate(v)).to(device) for k, v in batch.items()}
+        with autocast:
+            logits, offsets = model.local(
+                out["features"], cat["image"], cat["points"], cat["fusion"], cat["grasp2d"]
+            )
+        if mc.multi_label:
+            parts["anchor"] = focal_loss(logits, cat["soft"])
+        else:
+            has = cat["soft"].sum(dim=1) > 0
+            parts["anchor"] = (
+                F.cross_entropy(logits.float()[has], cat["soft"][has].argmax(dim=1))
+                if has.any()
+                else logits.sum() * 0.0
+            )
+        parts["offset"] = masked_smooth_l1(offsets, cat["offset"], cat["offset_mask"])
+        result.regions = len(cat["image"])
+        if shift_anchors and mc.anchor_shift and matched:
+            model.nmg.anchors.observe(np.concatenate(matched))
+    total = sum(WEIGHTS[k] * v for k, v in parts.items())
+    result.losses = {k: float(v.detach()) for k, v in parts.items()}
+    result.losses["total"] = float(total.detach())
+    return total, result
+
+
+def use_bf16(config: TrainConfig, device: torch.device) -> bool:
+    """bfloat16 autocast and channels-last images: on the CPU with ``config.bf16``.
+
+    Float32 keeps the default layout: torch 2.13's CPU backward of the GHM's strided 1x1
+    projection crashes in channels-last float32.
+    """
+    return config.bf16 and device.type == "cpu"
+
+
+def _lr_factor(step: int, total: int, warmup: int) -> float:
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def train(
+    data: Path,
+    out: Path,
+    config: TrainConfig = TrainConfig(),
+    model_config: ModelConfig = ModelConfig(),
+    device: str = "cpu",
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Train (or resume) a run in ``out``; returns the path of ``model.pt``."""
+    import rerun as rr
+    from tqdm import tqdm
+
+    config.validate()
+    out = Path(out)
+    last = out / "last.pt"
+    if out.exists() and any(out.iterdir()) and not resume and last.exists():
+        raise HggdSimError(
+            f"{out}: holds a run already; pass --resume to continue it or choose another --out"
+        )
+    if device == "cuda" and not torch.cuda.is_available():
+        raise HggdSimError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(config.seed)
+    dataset = ViewDataset(data, "train", model_config)
+    steps_per_epoch = len(dataset) // config.batch_size
+    if steps_per_epoch == 0:
+        raise HggdSimError(f"{data}: {len(dataset)} train views, fewer than one batch of {config.batch_size}")
+    total_steps = steps_per_epoch * config.epochs
+    if config.max_steps:
+        total_steps = min(total_steps, config.max_steps)
+
+    model = HGGD(model_config).to(device)
+    if use_bf16(config, torch.device(device)):
+        model = model.to(memory_format=torch.channels_last)
+    optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimiser, lambda s: _lr_factor(s, total_steps, config.warmup_steps)
+    )
+    step, wall_s = 0, 0.0
+    if resume and last.exists():
+        loaded, payload = load_checkpoint(last, device)
+        if loaded.config != model_config:
+            raise HggdSimError(f"{last}: its model config differs from this run's; use another --out")
+        model.load_state_dict(loaded.state_dict())
+        optimiser.load_state_dict(payload["optimiser"])
+        scheduler.load_state_dict(payload["scheduler"])
+        step, wall_s = int(payload["step"]), float(payload.get("wall_s", 0.0))
+        torch.set_rng_state(payload["torch_rng"])
+
+    card = {
+        "data": str(Path(data).resolve()),
+        "train_views": len(dataset),
+        "train": asdict(config),
+        "model": model_config.to_json(),
+        "device": device,
+        "hardware": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads",
+        "torch": torch.__version__,
+        "parameters": sum(p.numel() for p in model.parameters()),
+    }
+    new_csv = not (out / "losses.csv").exists() or step == 0
+    if not new_csv:  # rows written after the checkpoint were lost with the kill: drop them
+        with open(out / "losses.csv", newline="") as f:
+            kept = [row for row in csv.DictReader(f) if int(row["step"]) < step]
+        with open(out / "losses.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=LOSS_COLUMNS, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(kept)
+    csv_file = open(out / "losses.csv", "w" if new_csv else "a", newline="")
+    writer = csv.DictWriter(csv_file, fieldnames=LOSS_COLUMNS, extrasaction="ignore")
+    if new_csv:
+        writer.writeheader()
+    rr.set_strict_mode(True)
+    rec = rr.RecordingStream("hggd-sim-train", recording_id=f"{out.resolve()}")
+    rec.save(out / f"train-{step:06d}.rrd")
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            last,
+            model,
+            {
+                "optimiser": optimiser.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "step": step,
+                "wall_s": wall_s,
+                "torch_rng": torch.get_rng_state(),
+                "train": asdict(config),
+            },
+        )
+
+    bar = tqdm(total=total_steps, initial=step, desc="train", unit="step", disable=not progress)
+    model.train()
+    try:
+        while step < total_steps:
+            epoch, in_epoch = divmod(step, steps_per_epoch)
+            order = np.random.default_rng([config.seed, epoch]).permutation(len(dataset))
+            idx = order[in_epoch * config.batch_size : (in_epoch + 1) * config.batch_size]
+            t0 = time.perf_counter()
+            views = [dataset[int(i)] for i in idx]
+            rng = np.random.default_rng([config.seed, 1, step])
+            with flush_denormals():  # denormal floats slow the CPU kernels many times over
+                loss, result = training_step(
+                    model, views, config, rng, shift_anchors=epoch < config.shift_epochs
+                )
+                if not torch.isfinite(loss):
+                    raise HggdSimError(
+                        f"step {step}: the loss is {float(loss)} (views {[str(v.path) for v in views]})"
+                    )
+                optimiser.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_value_(model.parameters(), config.clip_value)
+                optimiser.step()
+            scheduler.step()
+            seconds = time.perf_counter() - t0
+            wall_s += seconds
+            row = dict(
+                result.losses,
+                step=step,
+                epoch=epoch,
+                lr=scheduler.get_last_lr()[0],
+                regions=result.regions,
+                seconds=seconds,
+            )
+            writer.writerow(row)
+            csv_file.flush()
+            rec.set_time("step", sequence=step)
+            for k, v in result.losses.items():
+                rec.log(f"loss/{k}", rr.Scalars(v))
+            step += 1
+            bar.update(1)
+            bar.set_postfix(loss=f"{result.losses['total']:.3f}", heat=f"{result.losses['heatmap']:.3f}")
+            if step % config.checkpoint_every == 0:
+                checkpoint()
+    finally:
+        bar.close()
+        csv_file.close()
+        rec.flush()
+        rec.disconnect()
+    checkpoint()
+    model.eval()
+    final = save_checkpoint(out / "model.pt", model, {"step": step})
+    card.update(
+        steps=step,
+        wall_s=round(wall_s, 1),
+        anchors={"gamma": model.nmg.anchors.gamma.tolist(), "beta": model.nmg.anchors.beta.tolist()},
+    )
+    atomic_write_json(out / "train.json", card)
+    return final
+
+
+def card_json(path: Path) -> dict:
+    """A run's ``train.json``."""
+    return json.loads(Path(path).read_text())

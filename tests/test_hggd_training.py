@@ -1,0 +1,222 @@
+"""HGGD on a rendered scene: training views, a few training steps, train/resume, inference, the policy."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from scipy.spatial import cKDTree  # noqa: E402
+
+from hggd_sim.detectors.base import validate_grasps  # noqa: E402
+from hggd_sim.detectors.hggd import train as tr  # noqa: E402
+from hggd_sim.detectors.hggd.config import InferenceConfig, ModelConfig  # noqa: E402
+from hggd_sim.detectors.hggd.data import ViewDataset, load_view, split_views  # noqa: E402
+from hggd_sim.detectors.hggd.model import HGGD, load_checkpoint, predict, save_checkpoint  # noqa: E402
+from hggd_sim.errors import HggdSimError  # noqa: E402
+from hggd_sim.grasp.antipodal import AntipodalConfig  # noqa: E402
+from hggd_sim.grasp.codec import project  # noqa: E402
+from hggd_sim.labels import dataset as ds  # noqa: E402
+from hggd_sim.labels.evaluate import read_observation  # noqa: E402
+from hggd_sim.labels.scene_labels import SceneLabelConfig  # noqa: E402
+from hggd_sim.render.pointcloud import depth_to_points  # noqa: E402
+
+FAST = SceneLabelConfig(sampling=AntipodalConfig(n_surface_points=60, n_approach=4))
+MC = ModelConfig()
+W_HI = 50.0 * np.e
+STEP = tr.TrainConfig(batch_size=1, k_center_train=4, gt_centres=4)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    """A one-scene, one-view dataset (seed 1: its view holds about 30 labels)."""
+    out = tmp_path_factory.mktemp("hggd-data")
+    with pytest.MonkeyPatch.context() as mp:  # the autouse cache fixture is per test
+        mp.setenv("HGGD_SIM_CACHE", str(tmp_path_factory.mktemp("hggd-cache")))
+        spec = ds.DatasetSpec(objects="procedural", scenes=1, views=1, seed=1, labels=FAST)
+        ds.generate_dataset(spec, out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def view_dir(data_dir):
+    (view,) = split_views(data_dir, "train")
+    return view
+
+
+@pytest.fixture(scope="module")
+def view(view_dir):
+    v = load_view(view_dir, MC)
+    assert len(v.labels) >= 10
+    return v
+
+
+def test_train_view_targets_match_the_labels(view, data_dir):
+    t = view.labels.tuples
+    assert view.input.shape == (4, 360, 640) and view.heatmap.shape == (360, 640)
+    assert view.heatmap[np.rint(t.v).astype(int), np.rint(t.u).astype(int)].min() == pytest.approx(1.0)
+    assert 0 < view.grid.mask.sum() <= len(t)
+    # The labels in the camera frame project back to their pixels, centre depth = surface + d.
+    c = view.label_T_camera[:, :3, 3]
+    u, v = project(c, view.K)
+    np.testing.assert_allclose(np.stack([u, v], 1), np.stack([t.u, t.v], 1), atol=1e-6)
+    surface = view.depth_m[np.rint(t.v).astype(int), np.rint(t.u).astype(int)]
+    np.testing.assert_allclose(c[:, 2] - surface, t.depth_offset_m, atol=1e-5)
+    R = view.label_T_camera[:, :3, :3]
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
+    assert len(ViewDataset(data_dir, "train", MC)) == 1
+    with pytest.raises(HggdSimError, match="no finished views"):
+        ViewDataset(data_dir, "val", MC)
+    with pytest.raises(HggdSimError, match="not a dataset folder"):
+        split_views(data_dir / "scenes", "train")
+
+
+def test_a_few_training_steps_lower_the_loss(view):
+    torch.manual_seed(0)
+    model = HGGD(MC)
+    model.train()
+    optimiser = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=1e-2)
+    totals = []
+    for step in range(8):
+        loss, result = tr.training_step(model, [view], STEP, np.random.default_rng([0, step]), False)
+        assert torch.isfinite(loss)
+        assert result.regions > 0
+        assert set(result.losses) == {"heatmap", "theta_cls", "regression", "anchor", "offset", "total"}
+        assert result.losses["total"] == pytest.approx(
+            sum(tr.WEIGHTS[k] * result.losses[k] for k in tr.WEIGHTS), rel=1e-5
+        )
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_value_(model.parameters(), 1.0)
+        optimiser.step()
+        totals.append(result.losses["total"])
+    assert totals[-1] < 0.7 * totals[0], totals
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_train_killed_and_resumed_continues_the_same_run(data_dir, tmp_path):
+    config = tr.TrainConfig(
+        epochs=4,
+        batch_size=1,
+        k_center_train=2,
+        gt_centres=2,
+        checkpoint_every=1,
+        max_steps=4,
+        warmup_steps=1,
+    )
+    straight = tmp_path / "straight"
+    assert tr.train(data_dir, straight, config, MC, progress=False) == straight / "model.pt"
+    want = _rows(straight / "losses.csv")
+    assert [int(r["step"]) for r in want] == [0, 1, 2, 3]
+
+    out = tmp_path / "run"
+    real, calls = tr.training_step, []
+
+    def dies_at_step_2(*args, **kwargs):
+        if len(calls) == 2:
+            raise RuntimeError("killed")
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(tr, "training_step", dies_at_step_2)
+        with pytest.raises(RuntimeError, match="killed"):
+            tr.train(data_dir, out, config, MC, progress=False)
+    assert [int(r["step"]) for r in _rows(out / "losses.csv")] == [0, 1]
+    assert load_checkpoint(out / "last.pt")[1]["step"] == 2 and not (out / "model.pt").exists()
+    with pytest.raises(HggdSimError, match="--resume"):
+        tr.train(data_dir, out, config, MC, progress=False)
+    # A run killed after logging a step but before its checkpoint: resuming drops that row.
+    with open(out / "losses.csv", "a", newline="") as f:
+        f.write("2,0,0.1,99.0,,,,,,0,0.0\n")
+    tr.train(data_dir, out, config, MC, resume=True, progress=False)
+    rows = _rows(out / "losses.csv")
+    assert [int(r["step"]) for r in rows] == [0, 1, 2, 3]
+    # Weights, optimiser, schedule, data order and randomness all continue as if never killed.
+    for a, b in zip(rows, want):
+        assert float(a["total"]) == pytest.approx(float(b["total"]), rel=1e-6)
+        assert float(a["lr"]) == pytest.approx(float(b["lr"]), rel=1e-9)
+    model, payload = load_checkpoint(out / "model.pt")
+    assert payload["step"] == 4 and isinstance(model, HGGD) and not model.training
+    reference, _ = load_checkpoint(straight / "model.pt")
+    for (k, a), b in zip(model.state_dict().items(), reference.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=k)
+    card = json.loads((out / "train.json").read_text())
+    assert card["steps"] == 4 and card["train_views"] == 1
+
+
+def test_predict_on_a_rendered_scene(view_dir):
+    obs = read_observation(view_dir)
+    torch.manual_seed(0)
+    model = HGGD(MC).eval()
+    config = InferenceConfig(heat_threshold=0.0)
+    found, timings = predict(model, obs.rgb, obs.depth_m, obs.K, config, np.random.default_rng(0))
+    assert {"preprocess", "ghm", "regions", "nmg", "decode"} <= set(timings)
+    assert all(t >= 0 for t in timings.values())
+    n = len(found.score)
+    assert 0 < n <= config.k_center * config.top_anchors
+    T = found.T_camera_grasp
+    R = T[:, :3, :3]
+    assert np.isfinite(T).all()
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), (n, 3, 3)), atol=1e-9
+    )
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
+    np.testing.assert_allclose(T[:, 3], np.broadcast_to([0.0, 0.0, 0.0, 1.0], (n, 4)))
+    assert np.all(np.diff(found.score) <= 0) and np.all((found.score > 0) & (found.score < 1))
+    # Every grasp approaches away from the camera (|gamma| < 60 degrees, |beta| < 90 degrees).
+    c = T[:, :3, 3]
+    assert np.all(np.einsum("ni,ni->n", R[:, :, 0], c / np.linalg.norm(c, axis=1, keepdims=True)) > 0)
+    # Widths: 50 px e^[-1, 1] at the centre's depth, before the policy clips them to 85 mm.
+    fx = obs.K[0, 0]
+    z_max = obs.depth_m.max() + 0.02
+    assert np.all(found.width_m > 0) and np.all(found.width_m <= W_HI * z_max / fx + 1e-9)
+    # Centres lie near the observed surface: at most 2 cm (depth shift) along the ray and
+    # 2 sqrt(3) cm (the clipped refinement) from an observed point.
+    points, _ = depth_to_points(obs.depth_m, obs.K)
+    d, _ = cKDTree(points).query(c)
+    assert d.max() < 0.06, d.max()
+    assert np.median(d) < 0.03
+    # The cloud handed on for the collision check is the subsampled observed cloud.
+    assert found.cloud_camera.shape == (MC.scene_points, 3)
+    assert cKDTree(points).query(found.cloud_camera[:200])[0].max() < 1e-6
+
+
+def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
+    from hggd_sim.detectors.hggd.detector import HggdDetector, HggdSettings
+
+    obs = read_observation(view_dir)
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "random.pt", HGGD(MC).eval())
+    inference = InferenceConfig(heat_threshold=0.0)
+    detector = HggdDetector(HggdSettings(checkpoint=str(path), inference=inference, bf16=False))
+    assert not detector.privileged
+    grasps = detector.detect(obs, np.random.default_rng(0))
+    validate_grasps(grasps, "hggd")
+    assert len(grasps) > 0  # about 5 survive the collision check with this seed and scene
+    timings = detector.last_timings
+    assert {"preprocess", "ghm", "regions", "nmg", "decode", "collision", "nms"} <= set(timings)
+    assert len(grasps) <= detector.settings.max_grasps
+    # What survives is a subset of the network's candidates, in the world frame.
+    found, _ = predict(
+        detector.model,
+        obs.rgb,
+        obs.depth_m,
+        obs.K,
+        inference,
+        np.random.default_rng(0),
+        False,
+        detector.fused_nmg,
+    )
+    candidates = obs.T_world_camera @ found.T_camera_grasp
+    for T, s in zip(grasps.T_world_grasp, grasps.score):
+        match = np.abs(candidates - T).reshape(len(candidates), -1).max(axis=1) < 1e-6
+        assert match.any() and np.isclose(found.score[match], s).any()
