@@ -124,6 +124,7 @@ def ghm_numpy(out: dict[str, Tensor], b: int) -> tuple[np.ndarray, tuple[np.ndar
     return out["heatmap"][b, 0].float().cpu().numpy(), heads
 
 
+@flush_denormals()
 def predict(
     model: HGGD,
     rgb: np.ndarray,
@@ -138,20 +139,6 @@ def predict(
 
     ``nmg`` replaces ``model.nmg`` (e.g. its :class:`~hggd_sim.detectors.hggd.nmg.FusedNMG`).
     """
-    with flush_denormals():
-        return _predict(model, rgb, depth_m, K, config, rng, bf16, nmg)
-
-
-def _predict(
-    model: HGGD,
-    rgb: np.ndarray,
-    depth_m: np.ndarray,
-    K: np.ndarray,
-    config: InferenceConfig,
-    rng: np.random.Generator,
-    bf16: bool,
-    nmg: Callable | None,
-) -> tuple[CameraGrasps, dict[str, float]]:
     mc = model.config
     timings: dict[str, float] = {}
     t = time.perf_counter()
