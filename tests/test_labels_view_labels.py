@@ -66,11 +66,14 @@ unit = st.floats(-1.0, 1.0, allow_nan=False)
 def test_labels_npz_round_trip(xy, inside, quat, width):
     """Encode -> write -> read -> decode gives back the same grasp (up to the gripper twin)."""
     R = Rotation.from_quat(quat).as_matrix()
-    if R[:, 0] @ np.array([0.0, 0.0, -1.0]) <= 0.05:  # approach must point away from the camera
+    centre = np.array([xy[0], xy[1], -inside])
+    ray = centre - T_WC[:3, 3]
+    ray /= np.linalg.norm(ray)
+    if R[:, 0] @ ray <= 0.05:  # the approach must point away from the camera, along its ray
         R = R @ np.diag([-1.0, 1.0, -1.0])
-    if R[:, 0] @ np.array([0.0, 0.0, -1.0]) <= 0.05:
+    if R[:, 0] @ ray <= 0.05:
         return
-    T = make_T(R, [xy[0], xy[1], -inside])
+    T = make_T(R, centre)
     g = Grasps(T[None], np.array([width]), np.array([0.8]), np.array([3]))
     found = view_labels(g, K, T_WC, DEPTH)
     assert len(found) == 1
