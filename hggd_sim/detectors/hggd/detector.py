@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from hggd_sim.detectors.base import StageTimer
 from hggd_sim.detectors.cloud import CloudSettings, crop_to_workspace, cropped_world_points, voxel_downsample
@@ -150,8 +151,6 @@ class _CheckpointDetector:
                 s.min_points_between
             )
             if ok.any():
-                from scipy.spatial import cKDTree
-
                 ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, cKDTree(points)) == 0
             T, width, score = T[ok], width[ok], score[ok]
         with timer.stage("nms"):
@@ -200,7 +199,7 @@ class Heatmap4DofDetector(_CheckpointDetector):
 
         from hggd_sim.detectors.hggd.ghm import preprocess
         from hggd_sim.detectors.hggd.model import flush_denormals, ghm_numpy
-        from hggd_sim.detectors.hggd.regions import blurred_heat, decode_grid, lift_centres, select_centres
+        from hggd_sim.detectors.hggd.regions import blurred_heat, decode_grid, select_centres
 
         s, timer, mc = self.settings, StageTimer(), self.model.config
         with timer.stage("preprocess"):
@@ -222,7 +221,6 @@ class Heatmap4DofDetector(_CheckpointDetector):
             width = centres.width_px * _centre_depth(centres, obs) / obs.K[0, 0]
         result = self._finish(obs, T, width, centres.heat.astype(np.float64), timer)
         self.last_timings = timer.timings
-        del lift_centres
         return result
 
 
