@@ -39,3 +39,28 @@ def make_box_object(extents, name="box", mass=0.15):
 
     mesh = prepare_mesh(trimesh.creation.box(extents), name, name, "test")
     return SimObject(mesh, (np.asarray(mesh.vertices).copy(),), mass, 1.0)
+
+
+#: A tiny packed task (2-3 novel objects, 3 attempts): the experiment runner tests' cell.
+TINY_TASK = """
+name = "tiny"
+[scene]
+layout = "packed"
+objects = "ycb-test"
+num_objects = [2, 3]
+[episode]
+max_attempts = 3
+"""
+
+
+@pytest.fixture
+def tiny_experiment(tmp_path):
+    """A writer of experiment TOMLs over :data:`TINY_TASK`: ``TASK`` in the body names it."""
+
+    def write(body: str):
+        (tmp_path / "tiny.toml").write_text(TINY_TASK)
+        path = tmp_path / "exp.toml"
+        path.write_text(body.replace("TASK", str(tmp_path / "tiny.toml")))
+        return path
+
+    return write

@@ -13,16 +13,7 @@ from hggd_sim.experiments.runner import run_experiment
 from hggd_sim.experiments.spec import load_experiment
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
 
-# the tiny experiment of tests/test_experiments_runner.py
-TINY_TASK = """
-name = "tiny"
-[scene]
-layout = "packed"
-objects = "ycb-test"
-num_objects = [2, 3]
-[episode]
-max_attempts = 3
-"""
+# the tiny experiment of tests/test_experiments_runner.py (TASK: conftest's TINY_TASK)
 TINY_EXPERIMENT = 'tasks = ["TASK"]\npolicies = ["oracle"]\nepisodes = 2\nseed = 5'
 
 
@@ -69,10 +60,8 @@ def _sorted(rows):
     return sorted(rows[0]), sorted(rows[1])
 
 
-def test_ray_equals_process_pool(tmp_path, local_ray):
-    (tmp_path / "tiny.toml").write_text(TINY_TASK)
-    (tmp_path / "exp.toml").write_text(TINY_EXPERIMENT.replace("TASK", str(tmp_path / "tiny.toml")))
-    spec = load_experiment(tmp_path / "exp.toml")
+def test_ray_equals_process_pool(tmp_path, local_ray, tiny_experiment):
+    spec = load_experiment(tiny_experiment(TINY_EXPERIMENT))
     one = run_experiment(spec, tmp_path / "w1", workers=1, progress=False)
     two = run_experiment(spec, tmp_path / "w2", workers=2, progress=False)
     on_ray = run_experiment(spec, tmp_path / "ray", progress=False, ray_address="local")

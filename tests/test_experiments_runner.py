@@ -11,25 +11,8 @@ from hggd_sim.paths import REPO_ROOT
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
 from hggd_sim.protocol.store import RunDirectoryError, episode_seed
 
-TINY_TASK = """
-name = "tiny"
-[scene]
-layout = "packed"
-objects = "ycb-test"
-num_objects = [2, 3]
-[episode]
-max_attempts = 3
-"""
 
-
-def _spec_file(tmp_path, body):
-    (tmp_path / "tiny.toml").write_text(TINY_TASK)
-    path = tmp_path / "exp.toml"
-    path.write_text(body.replace("TASK", str(tmp_path / "tiny.toml")))
-    return path
-
-
-def test_spec_loads_and_names_bad_fields(tmp_path):
+def test_spec_loads_and_names_bad_fields(tmp_path, tiny_experiment):
     spec = load_experiment(REPO_ROOT / "experiments" / "compare.toml")
     assert spec.tasks == ("pile", "packed")
     assert spec.policies == ("hggd", "heatmap-4dof", "antipodal", "random", "oracle")
@@ -45,7 +28,7 @@ def test_spec_loads_and_names_bad_fields(tmp_path):
         ('tasks = ["TASK"]\npolicies = ["oracle"]\nepisode = 3', "episode"),
     ]:
         with pytest.raises(ConfigError) as err:
-            load_experiment(_spec_file(tmp_path, body))
+            load_experiment(tiny_experiment(body))
         assert err.value.field == field
 
 
@@ -75,9 +58,9 @@ def _deterministic(out):
     return a, e
 
 
-def test_two_workers_equal_one_worker(tmp_path):
+def test_two_workers_equal_one_worker(tmp_path, tiny_experiment):
     spec = load_experiment(
-        _spec_file(tmp_path, 'tasks = ["TASK"]\npolicies = ["oracle"]\nepisodes = 2\nseed = 5')
+        tiny_experiment('tasks = ["TASK"]\npolicies = ["oracle"]\nepisodes = 2\nseed = 5')
     )
     one = run_experiment(spec, tmp_path / "w1", workers=1, progress=False)
     two = run_experiment(spec, tmp_path / "w2", workers=2, progress=False)
