@@ -199,7 +199,7 @@ class Heatmap4DofDetector(_CheckpointDetector):
 
         from hggd_sim.detectors.hggd.ghm import preprocess
         from hggd_sim.detectors.hggd.model import flush_denormals, ghm_numpy
-        from hggd_sim.detectors.hggd.regions import blurred_heat, decode_grid, select_centres
+        from hggd_sim.detectors.hggd.regions import ghm_centres
 
         s, timer, mc = self.settings, StageTimer(), self.model.config
         with timer.stage("preprocess"):
@@ -214,9 +214,7 @@ class Heatmap4DofDetector(_CheckpointDetector):
         ):
             heat_logits, heads = ghm_numpy(self.model.ghm(x), 0)
         with timer.stage("decode"):
-            grid = decode_grid(*heads, mc)[:3]
-            heat = blurred_heat(heat_logits, s.inference.blur_kernel)
-            centres = select_centres(heat, grid, obs.depth_m, s.inference.k_center, mc, s.inference, rng)
+            centres = ghm_centres(heat_logits, heads, obs.depth_m, s.inference.k_center, mc, s.inference, rng)
             T = top_down_grasps(centres, obs)
             width = centres.width_px * _centre_depth(centres, obs) / obs.K[0, 0]
         result = self._finish(obs, T, width, centres.heat.astype(np.float64), timer)

@@ -23,12 +23,10 @@ from hggd_sim.detectors.hggd.ghm import GHM, preprocess
 from hggd_sim.detectors.hggd.nmg import NMG
 from hggd_sim.detectors.hggd.regions import (
     Centres,
-    blurred_heat,
-    decode_grid,
     gather_regions,
+    ghm_centres,
     lift_centres,
     scene_cloud,
-    select_centres,
 )
 from hggd_sim.detectors.hggd.targets import anchor_rotations
 from hggd_sim.errors import HggdSimError
@@ -157,9 +155,7 @@ def predict(
         timings["ghm"] = time.perf_counter() - t
 
         t = time.perf_counter()
-        grid = decode_grid(*heads, mc)[:3]
-        heat = blurred_heat(heat_logits, config.blur_kernel)
-        centres = select_centres(heat, grid, depth_m, config.k_center, mc, config, rng)
+        centres = ghm_centres(heat_logits, heads, depth_m, config.k_center, mc, config, rng)
         centre_m, R0, width_m = lift_centres(centres, depth_m, K)
         cloud = scene_cloud(depth_m, K, mc, rng)
         regions = gather_regions(cloud, centre_m, R0, width_m, mc, rng)

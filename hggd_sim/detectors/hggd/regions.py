@@ -58,6 +58,10 @@ class Centres:
         return Centres(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
 
     @staticmethod
+    def empty() -> Centres:
+        return Centres(*(np.zeros(0) for _ in Centres.__dataclass_fields__))
+
+    @staticmethod
     def concatenate(parts: list[Centres]) -> Centres:
         return Centres(
             *(np.concatenate([getattr(p, f) for p in parts]) for f in Centres.__dataclass_fields__)
@@ -152,6 +156,21 @@ def select_centres(
         keep.append(i)
     j = np.asarray(keep, dtype=int)
     return Centres(u[j], v[j], theta[j], depth_g[r[j], c[j]], width_g[r[j], c[j]], best.ravel()[order[j]])
+
+
+def ghm_centres(
+    heat_logits: np.ndarray,
+    heads: list[np.ndarray],
+    depth_m: np.ndarray,
+    k: int,
+    model: ModelConfig,
+    config: InferenceConfig,
+    rng: np.random.Generator | None = None,
+) -> Centres:
+    """Step 1 on one image's GHM outputs (:func:`hggd_sim.detectors.hggd.model.ghm_numpy`):
+    the grid decoded, the heat blurred, up to ``k`` centres selected."""
+    grid = decode_grid(*heads, model)[:3]
+    return select_centres(blurred_heat(heat_logits, config.blur_kernel), grid, depth_m, k, model, config, rng)
 
 
 def lift_centres(

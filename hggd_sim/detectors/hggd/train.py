@@ -25,7 +25,6 @@ slower). Every run folder holds:
 from __future__ import annotations
 
 import csv
-import json
 import math
 import platform
 import time
@@ -50,12 +49,10 @@ from hggd_sim.detectors.hggd.model import (
 )
 from hggd_sim.detectors.hggd.regions import (
     Centres,
-    blurred_heat,
-    decode_grid,
     gather_regions,
+    ghm_centres,
     lift_centres,
     scene_cloud,
-    select_centres,
 )
 from hggd_sim.detectors.hggd.targets import one_hot_targets, region_targets
 from hggd_sim.errors import ConfigError, HggdSimError
@@ -131,7 +128,7 @@ def _stack(views: list[TrainView], key) -> torch.Tensor:
 def _label_centres(view: TrainView, n: int, config: ModelConfig, rng: np.random.Generator) -> Centres:
     t = view.labels.tuples
     if n == 0 or len(t) == 0:
-        return Centres(*(np.zeros(0) for _ in range(6)))
+        return Centres.empty()
     pick = rng.choice(len(t), size=min(n, len(t)), replace=False)
     u = np.clip(np.rint(t.u[pick]), 0, config.width - 1)
     v = np.clip(np.rint(t.v[pick]), 0, config.height - 1)
@@ -180,17 +177,9 @@ def training_step(
     for b, view in enumerate(views):
         heat_logits, heads = ghm_numpy({k: v.detach() for k, v in out.items()}, b)
         centres = (
-            select_centres(
-                blurred_heat(heat_logits, infer.blur_kernel),
-                decode_grid(*heads, mc)[:3],
-                view.depth_m,
-                config.k_center_train,
-                mc,
-                infer,
-                rng,
-            )
+            ghm_centres(heat_logits, heads, view.depth_m, config.k_center_train, mc, infer, rng)
             if config.k_center_train
-            else Centres(*(np.zeros(0) for _ in range(6)))
+            else Centres.empty()
         )
         centres = Centres.concatenate([centres, _label_centres(view, config.gt_centres, mc, rng)])
         centres = centres[view.depth_m[centres.v.astype(int), centres.u.astype(int)] > 0]
@@ -403,8 +392,3 @@ def train(
     )
     atomic_write_json(out / "train.json", card)
     return final
-
-
-def card_json(path: Path) -> dict:
-    """A run's ``train.json``."""
-    return json.loads(Path(path).read_text())
