@@ -150,6 +150,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         seed=args.seed,
         max_steps=args.max_steps,
+        ghm_from=args.ghm_from or "",
     )
     from hggd_sim.detectors.hggd.config import ModelConfig
 
@@ -272,6 +273,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-fusion", action="store_true", help="ablation: no semantic-to-point fusion")
     p.add_argument("--single-label", action="store_true", help="ablation: one-hot anchor targets")
     p.add_argument("--uniform-anchors", action="store_true", help="ablation: no anchor shifting")
+    p.add_argument(
+        "--ghm-from",
+        metavar="CHECKPOINT",
+        help="copy this checkpoint's GHM, freeze it and train only NMG (the NMG ablations)",
+    )
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("experiment", help="run every (task, policy) cell of an experiment TOML")

@@ -11,6 +11,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import trimesh  # noqa: E402
 
+#: The oracle policy at the default sampling density: the episode tests' fast detector.
+ORACLE_FAST = os.path.join(os.path.dirname(__file__), "data", "oracle-fast.toml")
+
 
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory, monkeypatch):
@@ -55,12 +58,14 @@ max_attempts = 3
 
 @pytest.fixture
 def tiny_experiment(tmp_path):
-    """A writer of experiment TOMLs over :data:`TINY_TASK`: ``TASK`` in the body names it."""
+    """A writer of experiment TOMLs over :data:`TINY_TASK`: ``TASK`` in the body names it,
+    ``"ORACLE"`` the fast oracle policy file."""
 
     def write(body: str):
         (tmp_path / "tiny.toml").write_text(TINY_TASK)
         path = tmp_path / "exp.toml"
-        path.write_text(body.replace("TASK", str(tmp_path / "tiny.toml")))
+        body = body.replace("TASK", str(tmp_path / "tiny.toml")).replace('"ORACLE"', repr(ORACLE_FAST))
+        path.write_text(body)
         return path
 
     return write

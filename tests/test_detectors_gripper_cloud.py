@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hggd_sim.detectors.gripper_cloud import gripper_box_point_counts
+from hggd_sim.detectors.gripper_cloud import gripper_box_point_counts, occluded_finger_points
 from hggd_sim.grasp.gripper import BOX_NAMES, gripper_boxes
 from hggd_sim.transforms import make_T
 
@@ -44,3 +44,53 @@ def test_matches_a_brute_force_count():
         inside = np.all((q[:, None] >= b.lower) & (q[:, None] <= b.upper), axis=2).any(axis=1)
         assert counts[i] == inside.sum()
     assert counts.sum() > 0
+
+
+# A camera 1 m above the table looking straight down (camera y = world -y).
+K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 180.0], [0.0, 0.0, 1.0]])
+T_WC = make_T(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 1.0])
+# Top-down grasps closing along world x (grasp z = world -y).
+DOWN = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+
+
+def _depth(top_z: float, half_width_m: float | None = None) -> np.ndarray:
+    """A box top at ``top_z`` (over |x| <= half_width_m, or everywhere), the table elsewhere."""
+    depth = np.full((360, 640), 1.0, dtype=np.float32)
+    u = np.arange(640)
+    if half_width_m is None:
+        depth[:] = 1.0 - top_z
+    else:
+        x = (u - 320.0) / 500.0 * (1.0 - top_z)  # world x of each column at the box top
+        depth[:, np.abs(x) <= half_width_m] = 1.0 - top_z
+    return depth
+
+
+def test_fingers_just_behind_the_seen_surface_are_in_the_object():
+    def hidden(centre_z, depth, width=0.04):
+        T = make_T(DOWN, [0.0, 0.0, centre_z])[None]
+        return occluded_finger_points(T, width, depth, K, T_WC, band_m=0.025)[0]
+
+    top = _depth(0.3)
+    assert hidden(0.29, top) > 0  # the pads reach 1-2.4 cm under the top: inside the box
+    assert hidden(0.33, top) == 0  # above the top: seen free space
+    assert hidden(0.20, top) == 0  # 4.5 cm and more under the top: past the band
+    assert hidden(-0.01, _depth(0.0)) == 0  # under the table: the table check's business
+    # Fingers around a 40 mm block: inside it when closed, beside it when open wide.
+    block = _depth(0.3, half_width_m=0.02)
+    assert hidden(0.29, block, width=0.02) > 0 and hidden(0.29, block, width=0.085) == 0
+
+
+def test_hggd_opens_a_grasp_past_the_unseen_back_of_an_object():
+    from types import SimpleNamespace
+
+    from hggd_sim.detectors.hggd.detector import HggdSettings, _CheckpointDetector
+
+    obs = SimpleNamespace(depth_m=_depth(0.3, half_width_m=0.02), K=K, T_world_camera=T_WC)
+    T = np.stack([make_T(DOWN, [0.0, 0.0, 0.29]), make_T(DOWN, [0.0, 0.0, 0.29])])
+    host = SimpleNamespace(settings=HggdSettings(occlusion_band_m=0.025))
+    open_past = _CheckpointDetector._open_past_hidden
+    T_out, opening, _ = open_past(host, obs, T, np.array([0.02, 0.085]), np.ones(2))
+    assert len(T_out) == 2 and 0.02 < opening[0] <= 0.085 and opening[1] == 0.085
+    # Under a wide box top no opening gets the fingers out: the grasp is dropped.
+    obs.depth_m = _depth(0.3)
+    assert len(open_past(host, obs, T, np.array([0.02, 0.085]), np.ones(2))[0]) == 0

@@ -14,7 +14,7 @@ from hggd_sim.experiments.spec import load_experiment
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
 
 # the tiny experiment of tests/test_experiments_runner.py (TASK: conftest's TINY_TASK)
-TINY_EXPERIMENT = 'tasks = ["TASK"]\npolicies = ["oracle"]\nepisodes = 2\nseed = 5'
+TINY_EXPERIMENT = 'tasks = ["TASK"]\npolicies = ["ORACLE"]\nepisodes = 2\nseed = 5'
 
 
 @pytest.fixture
@@ -66,7 +66,7 @@ def test_ray_equals_process_pool(tmp_path, local_ray, tiny_experiment):
     two = run_experiment(spec, tmp_path / "w2", workers=2, progress=False)
     on_ray = run_experiment(spec, tmp_path / "ray", progress=False, ray_address="local")
     assert local_ray.is_initialized()  # the caller's connection is reused and left open
-    w1, w2, wr = (_rows(tmp_path / d / "tiny-oracle") for d in ("w1", "w2", "ray"))
+    w1, w2, wr = (_rows(tmp_path / d / "tiny-oracle-fast") for d in ("w1", "w2", "ray"))
     assert len(w1[0]) >= 2 and [e[0] for e in w1[1]] == [0, 1]
     assert wr == w1  # row for row, in the same (episode) order
     assert _sorted(wr) == _sorted(w2)
@@ -75,7 +75,7 @@ def test_ray_equals_process_pool(tmp_path, local_ray, tiny_experiment):
         assert sr[key] == s1[key] == s2[key], key
 
     # a killed run lost its last episode row: resuming on Ray reruns that episode only
-    out = tmp_path / "ray" / "tiny-oracle"
+    out = tmp_path / "ray" / "tiny-oracle-fast"
     episodes = (out / "episodes.jsonl").read_text().splitlines(keepends=True)
     (out / "episodes.jsonl").write_text(episodes[0])
     again = run_experiment(spec, tmp_path / "ray", resume=True, progress=False, ray_address="local")

@@ -26,10 +26,24 @@ def test_spec_loads_and_names_bad_fields(tmp_path, tiny_experiment):
         ('tasks = ["TASK"]\npolicies = ["oracle"]\nepisodes = 0', "episodes"),
         ('tasks = ["TASK", "TASK"]\npolicies = ["oracle"]', "tasks"),
         ('tasks = ["TASK"]\npolicies = ["oracle"]\nepisode = 3', "episode"),
+        ('tasks = ["TASK"]\npolicies = ["oracle"]\n[only]\npile = ["oracle"]', "only.pile"),
+        ('tasks = ["TASK"]\npolicies = ["oracle"]\n[only]\n"TASK" = ["random"]', "only.TASK"),
     ]:
         with pytest.raises(ConfigError) as err:
             load_experiment(tiny_experiment(body))
-        assert err.value.field == field
+        assert err.value.field == field.replace("TASK", str(tmp_path / "tiny.toml"))
+
+
+def test_only_restricts_a_task_to_some_policies(tmp_path):
+    spec = load_experiment(REPO_ROOT / "experiments" / "ablation.toml")
+    names = [c.out.name for c in experiment_cells(spec, tmp_path)]
+    noisy = [n for n in names if n.startswith("pile-noisy-")]
+    assert noisy == ["pile-noisy-hggd", "pile-noisy-hggd-nmg", "pile-noisy-hggd-no-fusion"]
+    assert len(names) - len(noisy) == len(spec.policies)  # pile runs every policy
+    # Overrides that leave out a restricted task or policy drop the restriction with it.
+    quick = spec.with_overrides(policies=("hggd", "policies/ablation/hggd-no-fusion.toml"))
+    names = [c.out.name for c in experiment_cells(quick, tmp_path)]
+    assert names == ["pile-hggd", "pile-hggd-no-fusion", "pile-noisy-hggd", "pile-noisy-hggd-no-fusion"]
 
 
 def _rows(out):
@@ -60,12 +74,12 @@ def _deterministic(out):
 
 def test_two_workers_equal_one_worker(tmp_path, tiny_experiment):
     spec = load_experiment(
-        tiny_experiment('tasks = ["TASK"]\npolicies = ["oracle"]\nepisodes = 2\nseed = 5')
+        tiny_experiment('tasks = ["TASK"]\npolicies = ["ORACLE"]\nepisodes = 2\nseed = 5')
     )
     one = run_experiment(spec, tmp_path / "w1", workers=1, progress=False)
     two = run_experiment(spec, tmp_path / "w2", workers=2, progress=False)
-    a1, e1 = _deterministic(tmp_path / "w1" / "tiny-oracle")
-    a2, e2 = _deterministic(tmp_path / "w2" / "tiny-oracle")
+    a1, e1 = _deterministic(tmp_path / "w1" / "tiny-oracle-fast")
+    a2, e2 = _deterministic(tmp_path / "w2" / "tiny-oracle-fast")
     assert [e[0] for e in e1] == [0, 1]
     assert [e[1] for e in e1] == [episode_seed(5, 0), episode_seed(5, 1)]
     assert len(a1) >= 2 and a1 == a2 and e1 == e2
@@ -74,6 +88,6 @@ def test_two_workers_equal_one_worker(tmp_path, tiny_experiment):
         assert s1[key] == s2[key]
     # resuming a finished experiment runs nothing and changes nothing
     again = run_experiment(spec, tmp_path / "w2", workers=2, resume=True, progress=False)
-    assert again[0].summary.episodes == 2 and _deterministic(tmp_path / "w2" / "tiny-oracle") == (a2, e2)
+    assert again[0].summary.episodes == 2 and _deterministic(tmp_path / "w2" / "tiny-oracle-fast") == (a2, e2)
     with pytest.raises(RunDirectoryError):
         run_experiment(spec, tmp_path / "w2", workers=2, progress=False)

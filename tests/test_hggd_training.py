@@ -153,6 +153,34 @@ def test_train_killed_and_resumed_continues_the_same_run(data_dir, tmp_path):
     assert card["steps"] == 4 and card["train_views"] == 1
 
 
+def test_training_on_a_frozen_ghm_changes_only_nmg(data_dir, tmp_path):
+    torch.manual_seed(3)
+    source = save_checkpoint(tmp_path / "source.pt", HGGD(MC))
+    config = tr.TrainConfig(
+        epochs=3, batch_size=1, k_center_train=2, gt_centres=4, max_steps=3, warmup_steps=1,
+        ghm_from=str(source),
+    )
+    variant = ModelConfig(fusion=False)  # an NMG ablation on the source's GHM
+    tr.train(data_dir, tmp_path / "run", config, variant, progress=False)
+    trained, _ = load_checkpoint(tmp_path / "run" / "model.pt")
+    original, _ = load_checkpoint(source)
+    assert trained.config == variant
+    for (k, a), b in zip(trained.ghm.state_dict().items(), original.ghm.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=k)  # weights and batch-norm statistics
+    moved = [not torch.equal(a, b) for a, b in zip(trained.nmg.parameters(), HGGD(variant).nmg.parameters())]
+    assert any(moved)
+    rows = _rows(tmp_path / "run" / "losses.csv")
+    # The GHM losses are logged but not optimised: the total is the NMG part alone.
+    for r in rows:
+        nmg = tr.WEIGHTS["anchor"] * float(r["anchor"]) + tr.WEIGHTS["offset"] * float(r["offset"])
+        assert float(r["total"]) == pytest.approx(nmg, rel=1e-5) and float(r["heatmap"]) > 0
+    card = json.loads((tmp_path / "run" / "train.json").read_text())
+    assert card["trained_parameters"] == sum(p.numel() for p in trained.nmg.parameters())
+    with pytest.raises(HggdSimError, match="model config differs"):
+        other = tr.TrainConfig(batch_size=1, max_steps=1, ghm_from=str(source))
+        tr.train(data_dir, tmp_path / "bad", other, ModelConfig(feature_dim=16), progress=False)
+
+
 def test_predict_on_a_rendered_scene(view_dir):
     obs = read_observation(view_dir)
     torch.manual_seed(0)

@@ -10,6 +10,7 @@ import sys
 import time
 
 import pytest
+from conftest import ORACLE_FAST
 
 from hggd_sim.detectors.registry import load_policy
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
@@ -54,7 +55,7 @@ def _deterministic(attempt: AttemptRecord) -> tuple:
 
 def test_episode_rows_are_consistent(small_task, tmp_path):
     summary = run(
-        RunRequest(load_task(small_task), load_policy("oracle"), 2, 3, tmp_path / "run"), progress=False
+        RunRequest(load_task(small_task), load_policy(ORACLE_FAST), 2, 3, tmp_path / "run"), progress=False
     )
     attempts, episodes = _rows(tmp_path / "run")
     assert [e.episode for e in episodes] == [0, 1]
@@ -65,7 +66,7 @@ def test_episode_rows_are_consistent(small_task, tmp_path):
         assert 2 <= e.num_objects <= 3 and e.attempts <= 4
         assert e.cleared == (e.objects_removed == e.num_objects)
     d = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert d["episodes"] == 2 and d["task"] == "small" and d["policy"] == "oracle" and d["seed"] == 3
+    assert d["episodes"] == 2 and d["task"] == "small" and d["policy"] == "oracle-fast" and d["seed"] == 3
     assert d["grasp_success_rate"] == summary.grasp_success_rate
 
 
@@ -79,7 +80,7 @@ def test_killed_run_resumes_to_the_unbroken_result(small_task, tmp_path):
         "--task",
         str(small_task),
         "--policy",
-        "oracle",
+        ORACLE_FAST,
         "--episodes",
         "3",
         "--seed",
@@ -120,7 +121,7 @@ def test_killed_run_resumes_to_the_unbroken_result(small_task, tmp_path):
 def test_existing_run_needs_resume(small_task, tmp_path):
     from hggd_sim.protocol.store import RunDirectoryError
 
-    request = RunRequest(load_task(small_task), load_policy("oracle"), 1, 0, tmp_path / "r")
+    request = RunRequest(load_task(small_task), load_policy(ORACLE_FAST), 1, 0, tmp_path / "r")
     run(request, progress=False)
     with pytest.raises(RunDirectoryError, match="--resume"):
         run(request, progress=False)
@@ -132,7 +133,7 @@ def test_recorded_episode_verifies_and_holds_the_expected_entities(small_task, t
     from hggd_sim.viz import entities as ent
 
     out = tmp_path / "rec"
-    run(RunRequest(load_task(small_task), load_policy("oracle"), 1, 1, out, record=True), progress=False)
+    run(RunRequest(load_task(small_task), load_policy(ORACLE_FAST), 1, 1, out, record=True), progress=False)
     path = out / "recordings" / "episode_0000.rrd"
     check = subprocess.run(
         [sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True, text=True

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hggd_sim.grasp.gripper import gripper_boxes
+from hggd_sim.grasp.gripper import BOX_NAMES, gripper_boxes
 
 
 def gripper_box_point_counts(
@@ -58,3 +58,59 @@ def gripper_box_point_counts(
         inside = np.all((q[:, None] >= lower[g]) & (q[:, None] <= upper[g]), axis=2).any(axis=1)
         counts[idx] = np.bincount(g[inside] - start, minlength=len(idx))
     return counts
+
+
+#: The boxes of :func:`occluded_finger_points`: the fingers, where HGGD's misses collide.
+FINGER_BOXES = ("right_pad", "right_follower", "left_pad", "left_follower")
+
+
+def occluded_finger_points(
+    T_world_grasp: np.ndarray,
+    width_m: np.ndarray | float,
+    depth_m: np.ndarray,
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    band_m: float = 0.025,
+    surface_m: float = 0.005,
+    table_top_z: float = 0.0,
+    spacing_m: float = 0.005,
+) -> np.ndarray:
+    """(N,) int64, finger sample points just behind the observed surface, in unseen space.
+
+    A single depth image sees only the front of each object. The space up to ``band_m``
+    behind an observed surface point is taken as occupied (as the negative band of a
+    truncated signed distance field is): a finger placed there is inside the object whose
+    front the camera saw. Points less than ``surface_m`` behind the surface count as on it
+    (depth noise); pixels that see the table are not objects (the table is checked apart).
+    The finger boxes (``FINGER_BOXES`` at ``width_m``) are sampled every ``spacing_m``.
+    """
+    T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
+    n = len(T)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    boxes = gripper_boxes(np.broadcast_to(np.asarray(width_m, dtype=np.float64), (n,)))
+    pick = [BOX_NAMES.index(name) for name in FINGER_BOXES]
+    centre, half = boxes.center[:, pick], boxes.half_extent[:, pick]  # (N, F, 3)
+    # A unit lattice per box, scaled to each box (the boxes' sizes barely change with width).
+    counts = np.maximum(np.ceil(2.0 * half[0] / spacing_m).astype(int) + 1, 2)  # (F, 3)
+    samples = []
+    for f, (cx, cy, cz) in enumerate(counts):
+        grid = np.stack(np.meshgrid(*(np.linspace(-1, 1, c) for c in (cx, cy, cz)), indexing="ij"), -1)
+        samples.append(centre[:, f, None] + half[:, f, None] * grid.reshape(1, -1, 3))
+    local = np.concatenate(samples, axis=1)  # (N, P, 3) grasp frame
+    world = np.einsum("nij,npj->npi", T[:, :3, :3], local) + T[:, None, :3, 3]
+    T_cw = np.linalg.inv(np.asarray(T_world_camera, dtype=np.float64))
+    cam = np.einsum("ij,npj->npi", T_cw[:3, :3], world) + T_cw[:3, 3]
+    z = cam[..., 2]
+    h, w = depth_m.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.rint(K[0, 0] * cam[..., 0] / z + K[0, 2])
+        v = np.rint(K[1, 1] * cam[..., 1] / z + K[1, 2])
+    inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    ui, vi = np.where(inside, u, 0).astype(np.int64), np.where(inside, v, 0).astype(np.int64)
+    d = depth_m[vi, ui].astype(np.float64)
+    # World height of the observed surface at each pixel: table pixels are not objects.
+    ray = np.stack([(ui - K[0, 2]) / K[0, 0], (vi - K[1, 2]) / K[1, 1], np.ones_like(d)], -1) * d[..., None]
+    surface_z = np.einsum("j,npj->np", np.asarray(T_world_camera)[2, :3], ray) + T_world_camera[2, 3]
+    hidden = inside & (d > 0) & (z > d + surface_m) & (z < d + band_m) & (surface_z > table_top_z + surface_m)
+    return hidden.sum(axis=1)

@@ -59,7 +59,12 @@ def experiment_cells(spec: ExperimentSpec, out: Path) -> list[Cell]:
     if spec.objects:
         tasks = [t.with_objects(spec.objects) for t in tasks]
     policies = [load_policy(p) for p in spec.policies]
-    cells = [Cell(t, p, Path(out) / f"{t.name}-{p.name}") for t in tasks for p in policies]
+    cells = [
+        Cell(t, p, Path(out) / f"{t.name}-{p.name}")
+        for t_entry, t in zip(spec.tasks, tasks)
+        for p_entry, p in zip(spec.policies, policies)
+        if spec.runs(t_entry, p_entry)
+    ]
     names = [c.out.name for c in cells]
     clash = sorted({n for n in names if names.count(n) > 1})
     if clash:

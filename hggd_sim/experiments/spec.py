@@ -10,13 +10,16 @@ An experiment file::
     episodes = 30                       # episodes per cell
     seed = 0                            # run seed of every cell (0 is a seed like any other)
 
+    [only]                              # optional: a task that runs only some policies
+    "tasks/pile-noisy.toml" = ["hggd", "policies/ablation/hggd-no-fusion.toml"]
+
 Every cell uses the run seed ``seed``, so episode ``i`` has the same seed, and hence the same
 scene, in every cell of a task.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hggd_sim.config import from_table, read_toml
@@ -36,6 +39,8 @@ class ExperimentSpec:
         episodes: episodes per (task, policy) cell, at least 1.
         seed: run seed of every cell, a non-negative int.
         source: the file it was loaded from ("" when built in code).
+        only: task entry -> the policy entries run on it; a task not named runs every
+            policy. Keys and values are spelled as in ``tasks`` and ``policies``.
     """
 
     name: str = ""
@@ -46,6 +51,7 @@ class ExperimentSpec:
     episodes: int = 30
     seed: int = 0
     source: str = ""
+    only: dict = field(default_factory=dict)
 
     def validate(self) -> None:
         for name in ("tasks", "policies"):
@@ -61,6 +67,19 @@ class ExperimentSpec:
             raise ConfigError(self.source, "episodes", f"must be at least 1, got {self.episodes}")
         if self.seed < 0:
             raise ConfigError(self.source, "seed", f"must be a non-negative int, got {self.seed}")
+        for task, policies in self.only.items():
+            where = f"only.{task}"
+            if task not in self.tasks:
+                raise ConfigError(self.source, where, f"'{task}' is not one of the tasks")
+            if not isinstance(policies, (list, tuple)) or not policies:
+                raise ConfigError(self.source, where, "must be a non-empty array of policy entries")
+            unknown = [p for p in policies if p not in self.policies]
+            if unknown:
+                raise ConfigError(self.source, where, f"'{unknown[0]}' is not one of the policies")
+
+    def runs(self, task: str, policy: str) -> bool:
+        """Whether the cell (task entry, policy entry) is part of the experiment."""
+        return task not in self.only or policy in self.only[task]
 
     def with_overrides(
         self,
@@ -81,6 +100,11 @@ class ExperimentSpec:
             if v is not None
         }
         spec = replace(self, **changes)
+        # Restrictions of tasks and policies left out by the overrides no longer apply.
+        only = {
+            t: tuple(p for p in ps if p in spec.policies) for t, ps in self.only.items() if t in spec.tasks
+        }
+        spec = replace(spec, only={t: ps for t, ps in only.items() if ps})
         spec.validate()
         return spec
 

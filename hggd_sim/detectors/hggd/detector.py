@@ -13,6 +13,8 @@
    the 2F-85-sized finger boxes and the approach corridor must hold no point,
    and at least ``min_points_between`` points must lie between the jaws; and, as the
    gripper approaches fully open, no point inside its exact open boxes (as ``antipodal``);
+   optionally (``occlusion_band_m``) the unseen space just behind the observed surface
+   counts as occupied, and a grasp opens wider until its fingers are out of it;
 4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score, the best ``max_grasps``.
 
 ``heatmap-4dof`` (:class:`Heatmap4DofDetector`) is the planar method HGGD improves on: the
@@ -36,7 +38,7 @@ from scipy.spatial import cKDTree
 from hggd_sim.detectors.base import StageTimer
 from hggd_sim.detectors.cloud import CloudSettings, crop_to_workspace, cropped_world_points, voxel_downsample
 from hggd_sim.detectors.filters import ExecutionLimits, execution_mask, lift_to_clear_table, table_free
-from hggd_sim.detectors.gripper_cloud import gripper_box_point_counts
+from hggd_sim.detectors.gripper_cloud import gripper_box_point_counts, occluded_finger_points
 from hggd_sim.detectors.hggd.config import InferenceConfig
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.antipodal import AntipodalConfig
@@ -47,6 +49,7 @@ from hggd_sim.grasp.nms import DETECTOR_NMS, grasp_nms
 from hggd_sim.paths import ASSETS_DIR
 from hggd_sim.render.observation import Observation
 
+OPENING_STEP_M = 0.01
 DEFAULT_CHECKPOINT = ASSETS_DIR / "checkpoints" / "hggd.pt"
 MIN_WIDTH_M = 0.005
 #: The labels' jaw width is the contact distance plus this (AntipodalConfig.width_margin_m).
@@ -64,6 +67,11 @@ class HggdSettings:
         cloud: the collision cloud's crop and voxel (5 mm).
         limits: the execution filters.
         min_points_between: cloud points required between the jaws (HGGD: more than 2).
+        occlusion_band_m: if positive, the space this deep behind the observed surface
+            counts as occupied: each grasp opens (1 cm steps, up to 85 mm) until its
+            fingers leave it, or is dropped (:func:`occluded_finger_points`). Off by
+            default: 0.025 raises CFR 0.813 -> 0.896 and lowers CR 0.600 -> 0.557 on the
+            160 test views, AS unchanged (``policies/hggd-occlusion.toml``).
         width_margin_m: added to each returned width (at most 85 mm) after the checks, which
             use the predicted width (see :meth:`_finish`).
         max_grasps: grasps returned at most.
@@ -77,6 +85,7 @@ class HggdSettings:
     cloud: CloudSettings = field(default_factory=lambda: CloudSettings(voxel_m=0.005))
     limits: ExecutionLimits = field(default_factory=ExecutionLimits)
     min_points_between: int = 3
+    occlusion_band_m: float = 0.0
     width_margin_m: float = 0.02
     max_grasps: int = 50
     bf16: bool = True
@@ -153,14 +162,36 @@ class _CheckpointDetector:
             if ok.any():
                 ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, cKDTree(points)) == 0
             T, width, score = T[ok], width[ok], score[ok]
-        with timer.stage("nms"):
             # The checks above used the predicted width: a grasp whose fingers would touch the
             # observed object at that width is mis-centred and is rejected. The jaws are then
             # asked to open wider than predicted, so that width errors do not put a finger
             # into the object.
-            width = np.clip(width + s.width_margin_m, MIN_WIDTH_M, MAX_WIDTH_M)
-            result = grasp_nms(Grasps(T, width, score).sorted(), DETECTOR_NMS)[: s.max_grasps]
+            opening = np.clip(width + s.width_margin_m, MIN_WIDTH_M, MAX_WIDTH_M)
+            if len(T) and s.occlusion_band_m > 0:
+                T, opening, score = self._open_past_hidden(obs, T, opening, score)
+        with timer.stage("nms"):
+            result = grasp_nms(Grasps(T, opening, score).sorted(), DETECTOR_NMS)[: s.max_grasps]
         return result
+
+    def _open_past_hidden(self, obs, T, opening, score):
+        """Open each grasp until its fingers leave the occluded band behind the observed
+        surface (:func:`occluded_finger_points`), in steps of ``OPENING_STEP_M`` up to the
+        full 85 mm; drop the grasps whose fingers stay in it."""
+        s = self.settings
+        levels = np.unique(np.r_[np.arange(0.0, MAX_WIDTH_M, OPENING_STEP_M), MAX_WIDTH_M])
+        chosen = np.full(len(T), np.nan)
+        for extra in levels:
+            todo = np.flatnonzero(np.isnan(chosen))
+            trial = np.minimum(opening[todo] + extra, MAX_WIDTH_M)
+            hidden = occluded_finger_points(
+                T[todo], trial, obs.depth_m, obs.K, obs.T_world_camera, s.occlusion_band_m,
+                table_top_z=s.limits.table_top_z,
+            )
+            chosen[todo[hidden == 0]] = trial[hidden == 0]
+            if not np.isnan(chosen).any() or (trial >= MAX_WIDTH_M).all():
+                break
+        keep = ~np.isnan(chosen)
+        return T[keep], chosen[keep], score[keep]
 
 
 class HggdDetector(_CheckpointDetector):

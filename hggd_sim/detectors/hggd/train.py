@@ -8,6 +8,9 @@ labels' own 2-D attributes, so that NMG gets useful regions before the heatmap i
 Region targets are computed with the current anchors; matched label angles feed anchor
 shifting during the first ``shift_epochs`` epochs.
 
+With ``ghm_from`` (``--ghm-from``) the GHM is copied from a checkpoint and frozen, and only
+NMG trains: the NMG ablations are trained that way, on one shared heatmap.
+
 Optimiser: AdamW (weight decay 1e-2), linear warm-up then cosine decay to 5 % of ``lr``,
 gradient clipping by value 1. On the CPU the forward passes run under bfloat16 autocast
 (the losses in float32), with denormal floats flushed to zero (they made steps several times
@@ -72,6 +75,10 @@ LOSS_COLUMNS = (
 )
 
 
+#: The loss parts that train the GHM (left out of the total when it is frozen).
+GHM_LOSSES = ("heatmap", "theta_cls", "regression")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Training settings.
@@ -89,6 +96,10 @@ class TrainConfig:
         bf16: bfloat16 autocast for the forward passes on the CPU.
         seed: everything random derives from it.
         max_steps: stop after this many steps in all (0: the epochs decide).
+        ghm_from: a checkpoint whose GHM is copied and frozen; only NMG trains (the GHM
+            losses are still logged, not optimised). This is how the NMG ablations are
+            trained: every variant gets the same heatmap and grid heads, so a difference
+            between them is the NMG module's alone.
     """
 
     epochs: int = 3
@@ -104,6 +115,7 @@ class TrainConfig:
     bf16: bool = True
     seed: int = 0
     max_steps: int = 0
+    ghm_from: str = ""
 
     def validate(self) -> None:
         for name in ("epochs", "batch_size", "checkpoint_every"):
@@ -154,7 +166,8 @@ def training_step(
     x = _stack(views, lambda v: v.input).to(device)
     if use_bf16(config, device):
         x = x.contiguous(memory_format=torch.channels_last)
-    with autocast:
+    frozen = not any(p.requires_grad for p in model.ghm.parameters())
+    with autocast, torch.set_grad_enabled(torch.is_grad_enabled() and not frozen):
         out = model.ghm(x)
     heat_t = _stack(views, lambda v: v.heatmap[None]).to(device)
     grid = {
@@ -222,10 +235,22 @@ def training_step(
         result.regions = len(cat["image"])
         if shift_anchors and mc.anchor_shift and matched:
             model.nmg.anchors.observe(np.concatenate(matched))
-    total = sum(WEIGHTS[k] * v for k, v in parts.items())
+    total = sum(WEIGHTS[k] * v for k, v in parts.items() if not (frozen and k in GHM_LOSSES))
     result.losses = {k: float(v.detach()) for k, v in parts.items()}
     result.losses["total"] = float(total.detach())
     return total, result
+
+
+def _freeze_ghm(model: HGGD, source: Path) -> None:
+    """Copy the GHM of the checkpoint ``source`` into ``model`` and freeze it."""
+    loaded, _ = load_checkpoint(source)
+    ours, theirs = model.config.to_json(), loaded.config.to_json()
+    nmg_switches = ("fusion", "multi_label", "anchor_shift")
+    differ = [k for k in ours if k not in nmg_switches and ours[k] != theirs.get(k)]
+    if differ:
+        raise HggdSimError(f"{source}: its model config differs in {differ}; its GHM cannot be reused")
+    model.ghm.load_state_dict(loaded.ghm.state_dict())
+    model.ghm.requires_grad_(False)
 
 
 def use_bf16(config: TrainConfig, device: torch.device) -> bool:
@@ -277,9 +302,12 @@ def train(
         total_steps = min(total_steps, config.max_steps)
 
     model = HGGD(model_config).to(device)
+    if config.ghm_from:
+        _freeze_ghm(model, Path(config.ghm_from))
     if use_bf16(config, torch.device(device)):
         model = model.to(memory_format=torch.channels_last)
-    optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    trained = [p for p in model.parameters() if p.requires_grad]
+    optimiser = torch.optim.AdamW(trained, lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimiser, lambda s: _lr_factor(s, total_steps, config.warmup_steps)
     )
@@ -303,6 +331,7 @@ def train(
         "hardware": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads",
         "torch": torch.__version__,
         "parameters": sum(p.numel() for p in model.parameters()),
+        "trained_parameters": sum(p.numel() for p in trained),
     }
     new_csv = not (out / "losses.csv").exists() or step == 0
     if not new_csv:  # rows written after the checkpoint were lost with the kill: drop them
@@ -336,6 +365,8 @@ def train(
 
     bar = tqdm(total=total_steps, initial=step, desc="train", unit="step", disable=not progress)
     model.train()
+    if config.ghm_from:
+        model.ghm.eval()  # frozen: batch norm keeps the source's running statistics
     try:
         while step < total_steps:
             epoch, in_epoch = divmod(step, steps_per_epoch)
@@ -354,7 +385,7 @@ def train(
                     )
                 optimiser.zero_grad(set_to_none=True)
                 loss.backward()
-                torch.nn.utils.clip_grad_value_(model.parameters(), config.clip_value)
+                torch.nn.utils.clip_grad_value_(trained, config.clip_value)
                 optimiser.step()
             scheduler.step()
             seconds = time.perf_counter() - t0
