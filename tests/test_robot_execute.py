@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hggd_sim.errors import ConfigError
-from hggd_sim.grasp.frames import top_down_grasp
+from hggd_sim.grasp.frames import pinch_pose_from_grasp, top_down_grasp
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.robot.box_scene import BoxSpec, box_scene
@@ -84,6 +84,26 @@ def test_far_grasp_is_unreachable_and_leaves_the_state_alone(scene, data) -> Non
     np.testing.assert_array_equal(data.qvel, before[1])
     np.testing.assert_array_equal(data.ctrl, before[2])
     assert data.time == before[3]
+
+
+def test_a_pre_grasp_out_of_reach_when_raised_is_reached_directly(scene, data) -> None:
+    _, _, ex = scene
+    grasp = top_down_grasp((0.25, 0.0, 0.05))  # 87 cm from the base
+    opt = ex.options.planning
+    pinch = pinch_pose_from_grasp(grasp)
+    pre = pinch.copy()
+    pre[:3, 3] -= opt.pregrasp_m * pinch[:3, 2]
+    high = pre.copy()
+    high[2, 3] = ex.handles.table_top_z + opt.safe_z_m
+    q0 = data.qpos[ex.handles.arm_qpos].copy()
+    assert not ex.ik.solve(high, q0).converged  # raised to the safe height: out of reach
+    result = ex.plan(data, grasp, 0.05)
+    assert result.plan is not None, result.reason
+    # The transit ends at the pre-grasp itself, and the descent stays there.
+    np.testing.assert_allclose(ex.ik.forward(result.plan.transit[-1])[:3, 3], pre[:3, 3], atol=1e-3)
+    np.testing.assert_allclose(ex.ik.forward(result.plan.descend[-1])[:3, 3], pre[:3, 3], atol=1e-3)
+    # Beyond reach even low, the failure still names the transit waypoint.
+    assert "high waypoint" in ex.plan(data, top_down_grasp((0.3, 0.0, 0.05)), 0.05).reason
 
 
 def test_grasp_through_the_table_is_rejected(scene, data) -> None:

@@ -5,8 +5,9 @@ The motion (pinch-site poses, all with the grasp's orientation):
     start --joint space--> high --line--> pre-grasp --line--> grasp --line--> lift
 
 ``pre-grasp`` is ``pregrasp_m`` back along the approach, ``high`` is the pre-grasp raised to
-``safe_z_m`` above the table top (or the pre-grasp itself if it is higher), ``lift`` is the
-grasp raised by ``lift_m``. The lines are solved as IK waypoints every ``waypoint_step_m``,
+``safe_z_m`` above the table top (or the pre-grasp itself if it is higher; or, when the
+raised pose is out of the arm's reach, the pre-grasp itself), ``lift`` is the grasp raised
+by ``lift_m``. The lines are solved as IK waypoints every ``waypoint_step_m``,
 each seeded with the previous solution, so the arm follows straight lines near the clutter
 and only moves in joint space high above it.
 
@@ -129,11 +130,34 @@ def _plan_one(
     if clearance < options.fingertip_clearance_m:
         return PlanResult(None, f"closing fingertips {1000 * clearance:.1f} mm above the table")
     grasp = pinch_pose_from_grasp(T_world_grasp)
-    approach = grasp[:3, 2]
     pre = grasp.copy()
-    pre[:3, 3] -= options.pregrasp_m * approach
+    pre[:3, 3] -= options.pregrasp_m * grasp[:3, 2]
     high = pre.copy()
     high[2, 3] = max(pre[2, 3], table_top_z + options.safe_z_m)
+    result = _plan_via(ik, T_world_grasp, grasp, pre, high, q_start, options)
+    if result.plan is None and high[2, 3] > pre[2, 3] and result.reason.startswith(_HIGH_FAILED):
+        # Raised to the safe height, the pre-grasp can be out of the arm's reach where the
+        # pre-grasp itself is not (far, tilted grasps): transit straight to the pre-grasp.
+        # The path check covers the transit all the same.
+        low = _plan_via(ik, T_world_grasp, grasp, pre, pre, q_start, options)
+        if low.plan is not None:
+            return low
+    return result
+
+
+_HIGH_FAILED = "IK did not converge at the high waypoint"
+
+
+def _plan_via(
+    ik: ArmIK,
+    T_world_grasp: np.ndarray,
+    grasp: np.ndarray,
+    pre: np.ndarray,
+    high: np.ndarray,
+    q_start: np.ndarray,
+    options: PlanningOptions,
+) -> PlanResult:
+    """IK of start -> high -> pre-grasp -> grasp -> lift, pinch-site poses given."""
     lift = grasp.copy()
     lift[2, 3] += options.lift_m
     step = options.waypoint_step_m
