@@ -134,18 +134,15 @@ def _plan_one(
     pre[:3, 3] -= options.pregrasp_m * grasp[:3, 2]
     high = pre.copy()
     high[2, 3] = max(pre[2, 3], table_top_z + options.safe_z_m)
-    result = _plan_via(ik, T_world_grasp, grasp, pre, high, q_start, options)
-    if result.plan is None and high[2, 3] > pre[2, 3] and result.reason.startswith(_HIGH_FAILED):
+    result, failed = _plan_via(ik, T_world_grasp, grasp, pre, high, q_start, options)
+    if failed == "high" and high[2, 3] > pre[2, 3]:
         # Raised to the safe height, the pre-grasp can be out of the arm's reach where the
-        # pre-grasp itself is not (far, tilted grasps): transit straight to the pre-grasp.
-        # The path check covers the transit all the same.
-        low = _plan_via(ik, T_world_grasp, grasp, pre, pre, q_start, options)
+        # pre-grasp itself is not (far grasps): transit straight to the pre-grasp. The path
+        # check covers the transit all the same.
+        low, _ = _plan_via(ik, T_world_grasp, grasp, pre, pre, q_start, options)
         if low.plan is not None:
             return low
     return result
-
-
-_HIGH_FAILED = "IK did not converge at the high waypoint"
 
 
 def _plan_via(
@@ -156,8 +153,9 @@ def _plan_via(
     high: np.ndarray,
     q_start: np.ndarray,
     options: PlanningOptions,
-) -> PlanResult:
-    """IK of start -> high -> pre-grasp -> grasp -> lift, pinch-site poses given."""
+) -> tuple[PlanResult, str]:
+    """IK of start -> high -> pre-grasp -> grasp -> lift (pinch-site poses given), and the
+    segment whose IK failed ("" for a plan)."""
     lift = grasp.copy()
     lift[2, 3] += options.lift_m
     step = options.waypoint_step_m
@@ -174,11 +172,11 @@ def _plan_via(
         results = ik.solve_path(poses, q)
         if len(results) < len(poses) or not results[-1].converged:
             last = results[-1]
-            return PlanResult(
-                None,
+            reason = (
                 f"IK did not converge at the {name} waypoint "
-                f"({1000 * last.pos_err_m:.1f} mm, {np.rad2deg(last.rot_err_rad):.1f} deg)",
+                f"({1000 * last.pos_err_m:.1f} mm, {np.rad2deg(last.rot_err_rad):.1f} deg)"
             )
+            return PlanResult(None, reason), name
         paths[name] = np.array([q, *[r.q for r in results]])
         if name == "grasp":
             grasp_ik = results[-1]
@@ -194,7 +192,7 @@ def _plan_via(
         approach_m=options.pregrasp_m,
         ik=grasp_ik,
     )
-    return PlanResult(plan, "")
+    return PlanResult(plan, ""), ""
 
 
 def fingertip_table_clearance(
