@@ -13,7 +13,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from hggd_sim.grasp.codec import project, surface_depth_at
 from hggd_sim.grasp.gripper import BOX_NAMES, gripper_boxes
+from hggd_sim.render.pointcloud import pixel_rays
+from hggd_sim.transforms import apply, invert
 
 
 def gripper_box_point_counts(
@@ -99,18 +102,16 @@ def occluded_finger_points(
         samples.append(centre[:, f, None] + half[:, f, None] * grid.reshape(1, -1, 3))
     local = np.concatenate(samples, axis=1)  # (N, P, 3) grasp frame
     world = np.einsum("nij,npj->npi", T[:, :3, :3], local) + T[:, None, :3, 3]
-    T_cw = np.linalg.inv(np.asarray(T_world_camera, dtype=np.float64))
-    cam = np.einsum("ij,npj->npi", T_cw[:3, :3], world) + T_cw[:3, 3]
-    z = cam[..., 2]
-    h, w = depth_m.shape
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.rint(K[0, 0] * cam[..., 0] / z + K[0, 2])
-        v = np.rint(K[1, 1] * cam[..., 1] / z + K[1, 2])
-    inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    ui, vi = np.where(inside, u, 0).astype(np.int64), np.where(inside, v, 0).astype(np.int64)
-    d = depth_m[vi, ui].astype(np.float64)
+    T_wc = np.asarray(T_world_camera, dtype=np.float64)
+    cam = apply(invert(T_wc), world.reshape(-1, 3))
+    z = cam[:, 2]
+    ahead = z > 0
+    u, v = np.full(len(z), -1.0), np.full(len(z), -1.0)
+    u[ahead], v[ahead] = project(cam[ahead], K)
+    d = surface_depth_at(depth_m, u, v)  # 0 outside the image
     # World height of the observed surface at each pixel: table pixels are not objects.
-    ray = np.stack([(ui - K[0, 2]) / K[0, 0], (vi - K[1, 2]) / K[1, 1], np.ones_like(d)], -1) * d[..., None]
-    surface_z = np.einsum("j,npj->np", np.asarray(T_world_camera)[2, :3], ray) + T_world_camera[2, 3]
-    hidden = inside & (d > 0) & (z > d + surface_m) & (z < d + band_m) & (surface_z > table_top_z + surface_m)
-    return hidden.sum(axis=1)
+    h, w = depth_m.shape
+    col, row = np.clip(np.rint(u), 0, w - 1).astype(int), np.clip(np.rint(v), 0, h - 1).astype(int)
+    surface_z = (pixel_rays(K, w, h)[row, col] @ T_wc[2, :3]) * d + T_wc[2, 3]
+    hidden = ahead & (d > 0) & (z > d + surface_m) & (z < d + band_m) & (surface_z > table_top_z + surface_m)
+    return hidden.reshape(n, -1).sum(axis=1)
