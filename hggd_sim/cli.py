@@ -151,6 +151,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         max_steps=args.max_steps,
         ghm_from=args.ghm_from or "",
+        init_from=args.init_from or "",
+        shift_epochs=args.shift_epochs,
     )
     from hggd_sim.detectors.hggd.config import ModelConfig
 
@@ -277,6 +279,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--ghm-from",
         metavar="CHECKPOINT",
         help="copy this checkpoint's GHM, freeze it and train only NMG (the NMG ablations)",
+    )
+    p.add_argument(
+        "--init-from",
+        metavar="CHECKPOINT",
+        help="start every weight and the anchors from this checkpoint and train on (new schedule)",
+    )
+    p.add_argument(
+        "--shift-epochs", type=int, default=1, help="anchor shifting runs in this many first epochs"
     )
     p.set_defaults(func=cmd_train)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from hggd_sim.detectors.hggd import train as tr  # noqa: E402
 from hggd_sim.detectors.hggd.config import InferenceConfig, ModelConfig  # noqa: E402
 from hggd_sim.detectors.hggd.data import ViewDataset, load_view, split_views  # noqa: E402
 from hggd_sim.detectors.hggd.model import HGGD, load_checkpoint, predict, save_checkpoint  # noqa: E402
-from hggd_sim.errors import HggdSimError  # noqa: E402
+from hggd_sim.errors import ConfigError, HggdSimError  # noqa: E402
 from hggd_sim.grasp.antipodal import AntipodalConfig  # noqa: E402
 from hggd_sim.grasp.codec import project  # noqa: E402
 from hggd_sim.labels import dataset as ds  # noqa: E402
@@ -179,6 +180,32 @@ def test_training_on_a_frozen_ghm_changes_only_nmg(data_dir, tmp_path):
     with pytest.raises(HggdSimError, match="model config differs"):
         other = tr.TrainConfig(batch_size=1, max_steps=1, ghm_from=str(source))
         tr.train(data_dir, tmp_path / "bad", other, ModelConfig(feature_dim=16), progress=False)
+
+
+def test_training_from_a_checkpoint_starts_at_its_weights_and_anchors(data_dir, tmp_path):
+    torch.manual_seed(4)
+    model = HGGD(MC)
+    model.nmg.anchors.gamma.mul_(0.5)  # anchors a fresh model does not have
+    source = save_checkpoint(tmp_path / "source.pt", model)
+    config = tr.TrainConfig(
+        batch_size=1, k_center_train=2, gt_centres=4, max_steps=1, warmup_steps=1, lr=1e-9,
+        shift_epochs=0, init_from=str(source),
+    )
+    tr.train(data_dir, tmp_path / "run", config, MC, progress=False)
+    trained, _ = load_checkpoint(tmp_path / "run" / "model.pt")
+    torch.testing.assert_close(trained.nmg.anchors.gamma, model.nmg.anchors.gamma)
+    # One step at lr 1e-9 leaves every weight where the source had it (and far from a new init).
+    for (k, a), b in zip(trained.state_dict().items(), model.state_dict().values()):
+        if a.is_floating_point() and "running" not in k:
+            torch.testing.assert_close(a, b, atol=1e-6, rtol=0, msg=k)
+    fresh = tmp_path / "fresh"
+    tr.train(data_dir, fresh, replace(config, init_from=""), MC, progress=False)
+    scratch, _ = load_checkpoint(fresh / "model.pt")
+    assert not torch.equal(scratch.nmg.anchors.gamma, model.nmg.anchors.gamma)
+    with pytest.raises(HggdSimError, match="model config differs"):
+        tr.train(data_dir, tmp_path / "bad", config, ModelConfig(feature_dim=16), progress=False)
+    with pytest.raises(ConfigError, match="not both"):
+        replace(config, ghm_from=str(source)).validate()
 
 
 def test_predict_on_a_rendered_scene(view_dir):

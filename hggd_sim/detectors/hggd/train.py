@@ -9,7 +9,9 @@ Region targets are computed with the current anchors; matched label angles feed 
 shifting during the first ``shift_epochs`` epochs.
 
 With ``ghm_from`` (``--ghm-from``) the GHM is copied from a checkpoint and frozen, and only
-NMG trains: the NMG ablations are trained that way, on one shared heatmap.
+NMG trains: the NMG ablations are trained that way, on one shared heatmap. With ``init_from``
+(``--init-from``) every weight and the anchors start from a checkpoint, and the run trains on
+with a fresh optimiser and schedule (continued training, fine-tuning on new data).
 
 Optimiser: AdamW (weight decay 1e-2), linear warm-up then cosine decay to 5 % of ``lr``,
 gradient clipping by value 1. On the CPU the forward passes run under bfloat16 autocast
@@ -100,6 +102,8 @@ class TrainConfig:
             losses are still logged, not optimised). This is how the NMG ablations are
             trained: every variant gets the same heatmap and grid heads, so a difference
             between them is the NMG module's alone.
+        init_from: a checkpoint whose weights and anchors the model starts from (all of it
+            trains, with a new optimiser and learning-rate schedule).
     """
 
     epochs: int = 3
@@ -116,6 +120,7 @@ class TrainConfig:
     seed: int = 0
     max_steps: int = 0
     ghm_from: str = ""
+    init_from: str = ""
 
     def validate(self) -> None:
         for name in ("epochs", "batch_size", "checkpoint_every"):
@@ -125,6 +130,8 @@ class TrainConfig:
             raise ConfigError("", "lr", "must be positive")
         if self.k_center_train < 0 or self.gt_centres < 0:
             raise ConfigError("", "k_center_train/gt_centres", "must be >= 0")
+        if self.ghm_from and self.init_from:
+            raise ConfigError("", "ghm_from/init_from", "give one of them, not both")
 
 
 @dataclass
@@ -241,14 +248,20 @@ def training_step(
     return total, result
 
 
-def _freeze_ghm(model: HGGD, source: Path) -> None:
-    """Copy the GHM of the checkpoint ``source`` into ``model`` and freeze it."""
+def _source_model(model: HGGD, source: Path, what: str, switches: tuple[str, ...] = ()) -> HGGD:
+    """The checkpoint ``source``'s model, refused where its config differs from ``model``'s
+    outside ``switches``."""
     loaded, _ = load_checkpoint(source)
     ours, theirs = model.config.to_json(), loaded.config.to_json()
-    nmg_switches = ("fusion", "multi_label", "anchor_shift")
-    differ = [k for k in ours if k not in nmg_switches and ours[k] != theirs.get(k)]
+    differ = [k for k in ours if k not in switches and ours[k] != theirs.get(k)]
     if differ:
-        raise HggdSimError(f"{source}: its model config differs in {differ}; its GHM cannot be reused")
+        raise HggdSimError(f"{source}: its model config differs in {differ}; its {what} cannot be reused")
+    return loaded
+
+
+def _freeze_ghm(model: HGGD, source: Path) -> None:
+    """Copy the GHM of the checkpoint ``source`` into ``model`` and freeze it."""
+    loaded = _source_model(model, source, "GHM", ("fusion", "multi_label", "anchor_shift"))
     model.ghm.load_state_dict(loaded.ghm.state_dict())
     model.ghm.requires_grad_(False)
 
@@ -304,6 +317,8 @@ def train(
     model = HGGD(model_config).to(device)
     if config.ghm_from:
         _freeze_ghm(model, Path(config.ghm_from))
+    if config.init_from:
+        model.load_state_dict(_source_model(model, Path(config.init_from), "weights").state_dict())
     if use_bf16(config, torch.device(device)):
         model = model.to(memory_format=torch.channels_last)
     trained = [p for p in model.parameters() if p.requires_grad]
