@@ -38,12 +38,14 @@ def test_only_restricts_a_task_to_some_policies(tmp_path):
     spec = load_experiment(REPO_ROOT / "experiments" / "ablation.toml")
     names = [c.out.name for c in experiment_cells(spec, tmp_path)]
     noisy = [n for n in names if n.startswith("pile-noisy-")]
-    assert noisy == ["pile-noisy-hggd", "pile-noisy-hggd-nmg", "pile-noisy-hggd-no-fusion"]
+    assert noisy == ["pile-noisy-hggd-v1", "pile-noisy-hggd-nmg", "pile-noisy-hggd-no-fusion"]
     assert len(names) - len(noisy) == len(spec.policies)  # pile runs every policy
     # Overrides that leave out a restricted task or policy drop the restriction with it.
-    quick = spec.with_overrides(policies=("hggd", "policies/ablation/hggd-no-fusion.toml"))
+    quick = spec.with_overrides(
+        policies=("policies/ablation/hggd-v1.toml", "policies/ablation/hggd-no-fusion.toml")
+    )
     names = [c.out.name for c in experiment_cells(quick, tmp_path)]
-    assert names == ["pile-hggd", "pile-hggd-no-fusion", "pile-noisy-hggd", "pile-noisy-hggd-no-fusion"]
+    assert names == ["pile-hggd-v1", "pile-hggd-no-fusion", "pile-noisy-hggd-v1", "pile-noisy-hggd-no-fusion"]
 
 
 def _rows(out):

@@ -70,8 +70,8 @@ class HggdSettings:
         occlusion_band_m: if positive, the space this deep behind the observed surface
             counts as occupied: each grasp opens (1 cm steps, up to 85 mm) until its
             fingers leave it, or is dropped (:func:`occluded_finger_points`). Off by
-            default: 0.025 raises CFR 0.813 -> 0.896 and lowers CR 0.600 -> 0.557 on the
-            160 test views, AS unchanged (``policies/hggd-occlusion.toml``).
+            default: 0.025 raises CFR 0.822 -> 0.892 and lowers CR 0.635 -> 0.589 on the
+            160 test views, AS 0.516 -> 0.509 (``policies/hggd-occlusion.toml``).
         width_margin_m: added to each returned width (at most 85 mm) after the checks, which
             use the predicted width (see :meth:`_finish`).
         max_grasps: grasps returned at most.
