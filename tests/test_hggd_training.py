@@ -206,6 +206,9 @@ def test_training_from_a_checkpoint_starts_at_its_weights_and_anchors(data_dir, 
         tr.train(data_dir, tmp_path / "bad", config, ModelConfig(feature_dim=16), progress=False)
     with pytest.raises(ConfigError, match="not both"):
         replace(config, ghm_from=str(source)).validate()
+    with pytest.raises(ConfigError) as err:
+        replace(config, shift_epochs=-1).validate()
+    assert err.value.field == "shift_epochs"
 
 
 def test_predict_on_a_rendered_scene(view_dir):

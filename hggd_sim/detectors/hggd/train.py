@@ -130,6 +130,8 @@ class TrainConfig:
             raise ConfigError("", "lr", "must be positive")
         if self.k_center_train < 0 or self.gt_centres < 0:
             raise ConfigError("", "k_center_train/gt_centres", "must be >= 0")
+        if self.shift_epochs < 0:
+            raise ConfigError("", "shift_epochs", "must be >= 0")
         if self.ghm_from and self.init_from:
             raise ConfigError("", "ghm_from/init_from", "give one of them, not both")
 
