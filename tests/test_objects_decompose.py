@@ -57,6 +57,31 @@ def test_corrupt_entry_is_a_miss_not_a_crash(tmp_path):
     assert len(hulls) == 1 and lookup(mesh, params, [tmp_path]) is not None
 
 
+def test_flat_hulls_become_thin_slabs_and_lines_are_dropped(tmp_path):
+    """CoACD returns a zero-thickness disc for some thin cup floors (wide_009_cup); Qhull and
+    MuJoCo cannot give it a volume, so it is thickened about its plane, from CoACD and from
+    an old cache entry alike."""
+    ang = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+    disc = np.stack([0.04 * np.cos(ang), 0.04 * np.sin(ang), np.full(32, -0.02)], 1)
+    tilt = trimesh.transformations.rotation_matrix(0.7, [1, 1, 0])[:3, :3]
+    slab = decompose.solid_hull(disc @ tilt.T)
+    hull = trimesh.convex.convex_hull(slab)
+    assert hull.volume == pytest.approx(np.pi * 0.04**2 * decompose.FLAT_THICKNESS_M, rel=0.02)
+    np.testing.assert_allclose(slab.mean(axis=0), (disc @ tilt.T).mean(axis=0), atol=1e-12)
+    line = np.outer(np.linspace(0, 0.05, 8), [1.0, 2.0, 0.5])
+    cube = trimesh.creation.box((0.05, 0.05, 0.05)).vertices
+    kept = decompose.solid_hulls([cube, line, disc])
+    assert len(kept) == 2 and kept[0] is cube  # a real hull passes untouched
+    mesh = prepare_mesh(trimesh.creation.box((0.05, 0.05, 0.05)), "b", "b", "t")
+    params = DecompositionParams()
+    decompose.store(mesh, params, [mesh.vertices, disc], tmp_path)
+    hulls = decompose.decompose(mesh, params, tmp_path)
+    assert len(hulls) == 2 and np.ptp(hulls[1][:, 2]) == pytest.approx(decompose.FLAT_THICKNESS_M)
+    decompose.store(mesh, params, [line], tmp_path)
+    with pytest.raises(decompose.MeshError, match="degenerate"):
+        decompose.decompose(mesh, params, tmp_path)
+
+
 def test_batch_build_skips_bad_meshes(tmp_path):
     good = tmp_path / "good.stl"
     trimesh.creation.box((0.04, 0.04, 0.04)).export(good)

@@ -78,6 +78,33 @@ def lookup(
     return None
 
 
+#: A hull thinner than this (its smallest principal extent) is flat: Qhull cannot span it
+#: and MuJoCo gives it no volume. (Thin but real slivers, e.g. 2 um in 065-g_cups, stay.)
+FLAT_M = 1e-7
+#: A flat hull is given this thickness, centred on its plane.
+FLAT_THICKNESS_M = 0.002
+
+
+def solid_hull(points: np.ndarray) -> np.ndarray | None:
+    """The hull's points, a flat one (a disc CoACD may return for a thin floor) made a slab of
+    FLAT_THICKNESS_M about its plane; None for a hull thinner than a plane (a line or point),
+    which has no collision volume to keep."""
+    centred = points - points.mean(axis=0)
+    _, spread, axes = np.linalg.svd(centred, full_matrices=False)
+    extent = np.abs(centred @ axes.T).max(axis=0)
+    if len(points) < 3 or extent[1] < FLAT_M:
+        return None
+    if extent[2] >= FLAT_M:
+        return points
+    offset = 0.5 * FLAT_THICKNESS_M * axes[2]
+    return np.vstack([points + offset, points - offset])
+
+
+def solid_hulls(hulls: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Every hull as a solid (see :func:`solid_hull`); degenerate ones dropped."""
+    return [h for h in (solid_hull(p) for p in hulls) if h is not None]
+
+
 def run_coacd(mesh: PreparedMesh, params: DecompositionParams) -> list[np.ndarray]:
     """Decompose with CoACD (slow: seconds to a minute per object). Returns hull vertices."""
     import coacd
@@ -93,7 +120,7 @@ def run_coacd(mesh: PreparedMesh, params: DecompositionParams) -> list[np.ndarra
         max_ch_vertex=params.max_ch_vertex,
         seed=params.seed,
     )
-    hulls = [np.asarray(v, dtype=np.float64) for v, _ in parts if len(v) >= 4]
+    hulls = solid_hulls([np.asarray(v, dtype=np.float64) for v, _ in parts if len(v) >= 4])
     if not hulls:
         raise MeshError(mesh.name, "CoACD returned no convex part")
     return hulls
@@ -108,7 +135,10 @@ def store(mesh: PreparedMesh, params: DecompositionParams, hulls: list[np.ndarra
 def decompose(
     mesh: PreparedMesh, params: DecompositionParams, cache_dir: Path | None = None
 ) -> list[np.ndarray]:
-    """Hulls from the cache, or from CoACD (then stored in ``cache_dir`` or the user cache)."""
+    """Hulls from the cache, or from CoACD (then stored in ``cache_dir`` or the user cache).
+
+    Cached hulls pass :func:`solid_hulls` too, so an entry written before flat hulls were
+    thickened still builds a scene."""
     root = Path(cache_dir) if cache_dir is not None else cache_root() / "decompositions"
     roots = [root] if cache_dir is not None else None
     hulls = lookup(mesh, params, roots)
@@ -116,6 +146,9 @@ def decompose(
         hulls = run_coacd(mesh, params)
         store(mesh, params, hulls, root)
         hulls = _read(root / _entry_name(mesh, params)) or hulls
+    hulls = solid_hulls(hulls)
+    if not hulls:
+        raise MeshError(mesh.name, "every cached convex part is degenerate (flat or a line)")
     return hulls
 
 
