@@ -21,7 +21,7 @@ def test_default_set_loads_from_committed_cache_and_compiles(set_name, monkeypat
 
     monkeypatch.setattr(decompose, "run_coacd", no_coacd)
     objects = [load_object(s) for s in resolve_objects(set_name)]
-    assert len(objects) >= 40
+    assert len(objects) >= {"procedural-wide": 24}.get(set_name, 40)
     for start in range(0, len(objects), 12):
         group = objects[start : start + 12]
         poses = [(np.array([0.3 * k, 2.0, 0.2]), np.array([1.0, 0, 0, 0])) for k in range(len(group))]

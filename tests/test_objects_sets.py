@@ -9,7 +9,7 @@ import trimesh
 from hggd_sim.errors import ConfigError
 from hggd_sim.objects import ycb
 from hggd_sim.objects.prepare import prepare_source
-from hggd_sim.objects.procedural import KINDS, procedural_sources
+from hggd_sim.objects.procedural import KINDS, WIDE_KINDS, procedural_sources
 from hggd_sim.objects.sets import resolve_objects
 
 
@@ -64,6 +64,28 @@ def test_procedural_shapes_are_graspable_sizes():
         assert mesh.watertight, source.name
 
 
+def test_wide_procedural_shapes_do_not_fit_across_the_body():
+    """The wide family is its own seeded set: every shape is wider than the 75 mm the labels
+    allow in its two largest extents, keeps one way to be grasped (a cup's wall, a can's or a
+    slab's thin side), and does not touch the graspable family's shapes."""
+    wide = procedural_sources(family="wide")
+    assert len(wide) == 24 and {s.set_name for s in wide} == {"procedural-wide"}
+    assert {s.name.split("_", 2)[2] for s in wide} == set(WIDE_KINDS)
+    assert [s.name for s in resolve_objects("procedural-wide:8?seed=2")] == [
+        s.name for s in procedural_sources(8, seed=2, family="wide")
+    ]
+    for source in wide:
+        mesh = prepare_source(source)
+        ext = np.sort(mesh.extents_m)
+        assert ext[1] > 0.08 and ext[2] <= 0.20 and mesh.watertight, source.name
+        if source.name.endswith(("cup", "tumbler")):  # hollow: far less than its solid hull
+            assert mesh.volume_m3 < 0.4 * mesh.trimesh().convex_hull.volume, source.name
+        else:
+            assert ext[0] < 0.075 or source.name.endswith("can"), source.name
+    graspable = {prepare_source(s).content_hash for s in procedural_sources()}
+    assert not graspable & {prepare_source(s).content_hash for s in wide}
+
+
 def test_mesh_dir_with_scale_and_the_set_grammar(tmp_path):
     for i, name in enumerate(["b.obj", "a.stl", "c.PLY", "notes.txt"]):
         if name.endswith(".txt"):
@@ -84,6 +106,7 @@ def test_mesh_dir_with_scale_and_the_set_grammar(tmp_path):
         ("ycb-validation", "set"),
         ("procedural:zero", "procedural count"),
         ("procedural:8?seed=x", "seed"),
+        ("procedural-wide:-1", "procedural-wide count"),
         ("mesh-dir:/nonexistent/folder", "mesh-dir"),
         ("ycb,ycb", "set"),
     ],

@@ -1,9 +1,17 @@
-"""Seeded procedural objects at graspable sizes, for training diversity.
+"""Seeded procedural objects, for training diversity.
 
-Kinds: box, cylinder, sphere, capsule, superquadric, mug (a cup with a handle), bowl and
-blob (the convex hull of random points). Every shape has a side between 25 and 75 mm, so it
-fits the 2F-85's 85 mm opening, and is at most 180 mm long. Shape ``i`` of seed ``s`` is
-generated from ``SeedSequence([s, i])`` alone, so a set is stable however many are asked.
+Two families:
+
+* ``procedural``: box, cylinder, sphere, capsule, superquadric, mug (a cup with a handle),
+  bowl and blob (the convex hull of random points). Every shape has a side between 25 and
+  75 mm, so it fits the 2F-85's 85 mm opening, and is at most 180 mm long.
+* ``procedural-wide``: cup, tumbler, can and slab bodies 80-130 mm across, wider than the
+  opening less its margin (75 mm), so most of their surface is *not* graspable across the
+  body: only a cup's wall at the rim, a can's height or a slab's thin side are. They teach a
+  detector not to enclose what it cannot, as the novel 104 mm ``065-j_cups`` asks.
+
+Shape ``i`` of seed ``s`` is generated from ``SeedSequence([s, i])`` (and the family)
+alone, so a set is stable however many are asked.
 """
 
 from __future__ import annotations
@@ -16,7 +24,9 @@ import trimesh
 from hggd_sim.objects.source import ObjectSource
 
 KINDS = ("box", "cylinder", "sphere", "capsule", "superquadric", "mug", "bowl", "blob")
+WIDE_KINDS = ("cup", "tumbler", "can", "slab")
 DEFAULT_COUNT = 40
+DEFAULT_WIDE_COUNT = 24
 
 
 def _box(rng: np.random.Generator) -> trimesh.Trimesh:
@@ -101,6 +111,39 @@ def _blob(rng: np.random.Generator) -> trimesh.Trimesh:
     return trimesh.convex.convex_hull(points)
 
 
+def _open_cup(rng: np.random.Generator, base_r: tuple, rim_r: tuple, height: tuple) -> trimesh.Trimesh:
+    """A handle-less cup whose wall tapers from the base radius out to the rim radius."""
+    rb = rng.uniform(*base_r)
+    rr = max(rb, rng.uniform(*rim_r))
+    h, wall, floor = rng.uniform(*height), rng.uniform(0.003, 0.005), 0.006
+    inner_floor = rb - wall + (rr - rb) * floor / h
+    profile = np.array([[0, 0], [rb, 0], [rr, h], [rr - wall, h], [inner_floor, floor], [0, floor]])
+    return _revolve(profile)
+
+
+def _wide_cup(rng: np.random.Generator) -> trimesh.Trimesh:
+    """80-94 mm at the base, up to 110 mm at the rim (a 065-j-like cup)."""
+    return _open_cup(rng, (0.040, 0.047), (0.043, 0.055), (0.06, 0.11))
+
+
+def _tumbler(rng: np.random.Generator) -> trimesh.Trimesh:
+    """A narrow 60-74 mm base flaring to an 86-106 mm rim."""
+    return _open_cup(rng, (0.030, 0.037), (0.043, 0.053), (0.08, 0.12))
+
+
+def _can(rng: np.random.Generator) -> trimesh.Trimesh:
+    """A solid drum 82-110 mm across, graspable across its height when that is short."""
+    return trimesh.creation.cylinder(
+        radius=rng.uniform(0.041, 0.055), height=rng.uniform(0.04, 0.13), sections=40
+    )
+
+
+def _slab(rng: np.random.Generator) -> trimesh.Trimesh:
+    """Two sides 80-130 mm and one 25-70 mm: graspable across the thin side only."""
+    size = [rng.uniform(0.08, 0.13), rng.uniform(0.08, 0.13), rng.uniform(0.025, 0.07)]
+    return trimesh.creation.box(extents=rng.permutation(size))
+
+
 _MAKERS = {
     "box": _box,
     "cylinder": _cylinder,
@@ -110,26 +153,42 @@ _MAKERS = {
     "mug": _mug,
     "bowl": _bowl,
     "blob": _blob,
+    "cup": _wide_cup,
+    "tumbler": _tumbler,
+    "can": _can,
+    "slab": _slab,
+}
+
+#: family -> (its kinds, its set name, its object-name prefix, its default count)
+FAMILIES = {
+    "graspable": (KINDS, "procedural", "proc", DEFAULT_COUNT),
+    "wide": (WIDE_KINDS, "procedural-wide", "wide", DEFAULT_WIDE_COUNT),
 }
 
 
-def _generate(seed: int, index: int, kind: str) -> trimesh.Trimesh:
-    rng = np.random.default_rng(np.random.SeedSequence([seed, index, 1]))
-    return _MAKERS[kind](rng)
+def _generate(seed: int, index: int, kind: str, family: str = "graspable") -> trimesh.Trimesh:
+    entropy = [seed, index, 1] if family == "graspable" else [seed, index, 1, 1]
+    return _MAKERS[kind](np.random.default_rng(np.random.SeedSequence(entropy)))
 
 
-def shape_kind(seed: int, index: int) -> str:
-    """Kinds cycle, in an order shuffled per block of len(KINDS) by the seed."""
-    block = np.random.default_rng(np.random.SeedSequence([seed, index // len(KINDS), 0]))
-    return KINDS[block.permutation(len(KINDS))[index % len(KINDS)]]
+def shape_kind(seed: int, index: int, family: str = "graspable") -> str:
+    """Kinds cycle, in an order shuffled per block of len(kinds) by the seed."""
+    kinds = FAMILIES[family][0]
+    entropy = [seed, index // len(kinds), 0] if family == "graspable" else [seed, index // len(kinds), 0, 1]
+    block = np.random.default_rng(np.random.SeedSequence(entropy))
+    return kinds[block.permutation(len(kinds))[index % len(kinds)]]
 
 
-def procedural_sources(count: int = DEFAULT_COUNT, seed: int = 0) -> list[ObjectSource]:
-    set_name = "procedural" if (count, seed) == (DEFAULT_COUNT, 0) else f"procedural:{count}?seed={seed}"
+def procedural_sources(
+    count: int | None = None, seed: int = 0, family: str = "graspable"
+) -> list[ObjectSource]:
+    """``count`` shapes of ``family`` (``graspable`` or ``wide``); count None: the default."""
+    _, base, prefix, default = FAMILIES[family]
+    count = default if count is None else count
+    set_name = base if (count, seed) == (default, 0) else f"{base}:{count}?seed={seed}"
     sources = []
     for i in range(count):
-        kind = shape_kind(seed, i)
-        sources.append(
-            ObjectSource(f"proc_{i:03d}_{kind}", set_name, generate=partial(_generate, seed, i, kind))
-        )
+        kind = shape_kind(seed, i, family)
+        make = partial(_generate, seed, i, kind, family)
+        sources.append(ObjectSource(f"{prefix}_{i:03d}_{kind}", set_name, generate=make))
     return sources

@@ -4,6 +4,7 @@ Grammar (comma-separated, concatenated in the order given)::
 
     ycb | ycb-train | ycb-test
     procedural | procedural:N | procedural:N?seed=S
+    procedural-wide | procedural-wide:N | procedural-wide:N?seed=S
     mesh-dir:PATH | mesh-dir:PATH?scale=X
     shapenet:PATH | shapenet:PATH?seed=S
 """
@@ -15,14 +16,23 @@ from urllib.parse import parse_qs
 
 from hggd_sim.errors import ConfigError
 from hggd_sim.objects.mesh_dir import mesh_dir_sources
-from hggd_sim.objects.procedural import DEFAULT_COUNT, procedural_sources
+from hggd_sim.objects.procedural import procedural_sources
 from hggd_sim.objects.shapenet import shapenet_sources
 from hggd_sim.objects.source import ObjectSource
 from hggd_sim.objects.ycb import ycb_sources
 
 #: The sets shipped with the project, whose decompositions are committed under assets/.
-DEFAULT_SETS = ("ycb", "procedural")
-NAMED = ("ycb", "ycb-train", "ycb-test", "procedural", "mesh-dir:PATH", "shapenet:PATH")
+DEFAULT_SETS = ("ycb", "procedural", "procedural-wide")
+NAMED = (
+    "ycb",
+    "ycb-train",
+    "ycb-test",
+    "procedural",
+    "procedural-wide",
+    "mesh-dir:PATH",
+    "shapenet:PATH",
+)
+PROCEDURAL = {"procedural": "graspable", "procedural-wide": "wide"}
 
 
 def _split_query(text: str) -> tuple[str, dict[str, str]]:
@@ -45,16 +55,17 @@ def resolve_one(spec: str) -> list[ObjectSource]:
     base, params = _split_query(spec)
     if base in ("ycb", "ycb-train", "ycb-test"):
         return ycb_sources({"ycb": "all", "ycb-train": "train", "ycb-test": "test"}[base])
-    if base == "procedural" or base.startswith("procedural:"):
-        count_text = base.partition(":")[2] or str(DEFAULT_COUNT)
-        if not count_text.isdigit() or int(count_text) < 1:
+    family_name, _, count_text = base.partition(":")
+    if family_name in PROCEDURAL:
+        if count_text and (not count_text.isdigit() or int(count_text) < 1):
             raise ConfigError(
                 "objects",
-                "procedural count",
+                f"{family_name} count",
                 f"'{count_text}' in '{spec}' is not a positive integer",
             )
         seed = _number(spec, params, "seed", int, 0)
-        return procedural_sources(int(count_text), seed)
+        count = int(count_text) if count_text else None
+        return procedural_sources(count, seed, PROCEDURAL[family_name])
     if base.startswith("mesh-dir:"):
         scale = _number(spec, params, "scale", float, 1.0)
         return mesh_dir_sources(Path(base.removeprefix("mesh-dir:")), scale, set_name=spec)
@@ -89,6 +100,7 @@ def _split_specs(spec: str) -> list[str]:
             "ycb-train",
             "ycb-test",
             "procedural",
+            "procedural-wide",
             "mesh-dir",
             "shapenet",
         ):
