@@ -36,3 +36,7 @@ class AssetError(HggdSimError):
 
 class SimulationError(HggdSimError):
     """The physics became invalid (NaN, instability)."""
+
+
+class SceneError(HggdSimError):
+    """No valid scene could be built for a seed (every candidate was rejected)."""

@@ -90,3 +90,41 @@ def test_dataset_files_resume_and_eval_offline(tmp_path, monkeypatch, capsys):
     result = json.loads(capsys.readouterr().out)
     assert {"cr", "cfr", "as"} <= set(result) and result["views"] == 4
     assert 0.0 <= result["cfr"] <= 1.0 and 0.0 <= result["as"] <= 1.0
+
+
+def test_a_scene_that_cannot_be_built_is_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
+    """A seed whose every candidate is rejected (SceneError) is marked failed, kept out of
+    the card's counts and of every split, and not redone on resume; other errors still stop
+    the run."""
+    from hggd_sim.detectors.hggd.data import split_views
+    from hggd_sim.errors import SceneError
+    from hggd_sim.scene import generate
+
+    real = generate.build_scene
+    bad_seed = ds.scene_seed(3, 0)
+
+    def build(recipe, seed, *args, **kwargs):
+        if seed == bad_seed:
+            raise SceneError(f"no valid pile scene for seed {seed} in 10 candidates")
+        return real(recipe, seed, *args, **kwargs)
+
+    monkeypatch.setattr(generate, "build_scene", build)
+    out = tmp_path / "data"
+    spec = ds.DatasetSpec(objects="procedural", scenes=2, views=1, seed=3, labels=FAST)
+    report = ds.generate_dataset(spec, out, progress=False)
+    assert (report.generated, report.failed) == (2, 1)
+    card = json.loads((out / "dataset.json").read_text())
+    assert list(card["failed_scenes"]) == ["00000"] and str(bad_seed) in card["failed_scenes"]["00000"]
+    assert card["scenes"] == 1 and card["splits"]["train"]["scenes"] == 1
+    assert [d.name for d in ds.scene_dirs(out)] == ["00001"]
+    assert [p.parent.name for p in split_views(out, "train")] == ["00001"]
+    again = ds.generate_dataset(spec, out, progress=False)
+    assert (again.generated, again.skipped, again.failed) == (0, 2, 1)
+
+    def broken(recipe, seed, *args, **kwargs):
+        raise ConfigError("tasks/pile.toml", "objects", "unknown set")
+
+    monkeypatch.setattr(generate, "build_scene", broken)
+    with pytest.raises(ConfigError):
+        one = ds.DatasetSpec(objects="procedural", scenes=1, seed=4)
+        ds.generate_dataset(one, tmp_path / "x", progress=False)

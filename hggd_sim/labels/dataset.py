@@ -18,7 +18,10 @@ k, with the dataset's objects and seed ``SeedSequence([seed, k])``; its views co
 ``ycb-test`` (also through ``ycb``, which holds them).
 
 Resume: a scene with ``done.json`` is never redone; a scene folder without it is removed
-and generated again.
+and generated again. A scene whose seed gives no valid scene (every candidate rejected,
+e.g. a pile of wide objects that spills out of the workspace) is not an error of the run:
+its ``done.json`` records ``failed`` with the reason and no views, the card lists it under
+``failed_scenes``, and the run goes on.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from typing import Literal
 
 import numpy as np
 
-from hggd_sim.errors import ConfigError
+from hggd_sim.errors import ConfigError, SceneError
 from hggd_sim.labels.scene_labels import SceneLabelConfig, scene_labels
 from hggd_sim.labels.view_labels import ViewLabelConfig, view_labels, write_view_labels
 from hggd_sim.labels.views import ViewSampler, set_camera_pose
@@ -137,7 +140,13 @@ def generate_scene(spec: DatasetSpec, k: int, out: Path) -> dict:
         shutil.rmtree(scene_dir)  # unfinished: start it over
     task = scene_task(spec.objects, k)
     seed = scene_seed(spec.seed, k)
-    scene = build_scene(task.scene, seed)
+    try:
+        scene = build_scene(task.scene, seed)
+    except SceneError as exc:
+        row = {"id": scene_id(k), "split": scene_split(spec, k), "labels": 0, "views": []}
+        row.update(failed=str(exc), seconds=time.perf_counter() - t0)
+        write_json(scene_dir / DONE, row)
+        return row
     labels = scene_labels(scene, spec.labels)
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, k, 1]))
     view_counts = []
@@ -179,11 +188,13 @@ def _generate_in_worker(spec: DatasetSpec, k: int, out: str) -> dict:
 
 @dataclass(frozen=True)
 class DatasetReport:
-    """Attributes: generated (this run), skipped (already done), total_s (this run)."""
+    """Attributes: generated (this run), skipped (already done), total_s (this run),
+    failed (scenes of the whole dataset that could not be built)."""
 
     generated: int
     skipped: int
     total_s: float
+    failed: int = 0
 
 
 def generate_dataset(spec: DatasetSpec, out: Path, workers: int = 1, progress: bool = True) -> DatasetReport:
@@ -213,8 +224,9 @@ def generate_dataset(spec: DatasetSpec, out: Path, workers: int = 1, progress: b
                 bar.update(1)
     bar.close()
     elapsed = time.perf_counter() - t0
-    write_json(out / "dataset.json", dataset_card(spec, out, elapsed))
-    return DatasetReport(len(todo), spec.scenes - len(todo), elapsed)
+    card = dataset_card(spec, out, elapsed)
+    write_json(out / "dataset.json", card)
+    return DatasetReport(len(todo), spec.scenes - len(todo), elapsed, len(card["failed_scenes"]))
 
 
 def dataset_card(spec: DatasetSpec, out: Path, elapsed_s: float) -> dict:
@@ -222,6 +234,8 @@ def dataset_card(spec: DatasetSpec, out: Path, elapsed_s: float) -> dict:
     from hggd_sim.objects.sets import resolve_objects
 
     rows = [json.loads((out / "scenes" / scene_id(k) / DONE).read_text()) for k in range(spec.scenes)]
+    failed = {r["id"]: r["failed"] for r in rows if "failed" in r}
+    rows = [r for r in rows if "failed" not in r]
     splits: dict[str, dict[str, int]] = {}
     for row in rows:
         s = splits.setdefault(row["split"], {"scenes": 0, "views": 0, "view_labels": 0})
@@ -234,8 +248,9 @@ def dataset_card(spec: DatasetSpec, out: Path, elapsed_s: float) -> dict:
         "objects": sorted(s.name for s in resolve_objects(spec.objects)),
         "scene_seeds": {scene_id(k): scene_seed(spec.seed, k) for k in range(spec.scenes)},
         "splits": dict(sorted(splits.items())),
-        "scenes": spec.scenes,
-        "views": spec.scenes * spec.views,
+        "scenes": len(rows),
+        "views": len(rows) * spec.views,
+        "failed_scenes": failed,
         "scene_labels_mean": float(np.mean([r["labels"] for r in rows])),
         "generation_s_last_run": elapsed_s,
         "generation_s_sum_of_scenes": float(sum(r["seconds"] for r in rows)),
@@ -243,9 +258,13 @@ def dataset_card(spec: DatasetSpec, out: Path, elapsed_s: float) -> dict:
 
 
 def scene_dirs(out: Path, split: str | None = None) -> list[Path]:
-    """Finished scene folders of a dataset (sorted), optionally of one split."""
+    """Finished scene folders of a dataset (sorted), optionally of one split; scenes that
+    could not be built are left out."""
     found = []
     for d in sorted((Path(out) / "scenes").iterdir()):
-        if is_done(d) and (split is None or json.loads((d / DONE).read_text())["split"] == split):
+        if not is_done(d):
+            continue
+        row = json.loads((d / DONE).read_text())
+        if "failed" not in row and (split is None or row["split"] == split):
             found.append(d)
     return found

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hggd_sim.errors import HggdSimError, SimulationError
+from hggd_sim.errors import HggdSimError, SceneError, SimulationError
 from hggd_sim.objects.decompose import DecompositionParams
 from hggd_sim.objects.library import ObjectPhysics, SimObject, load_object
 from hggd_sim.objects.sets import resolve_objects
@@ -208,4 +208,4 @@ def build_scene(
         scene = _candidate(pool, recipe, seed, k, robot)
         if scene is not None:
             return scene
-    raise HggdSimError(f"no valid {recipe.layout} scene for seed {seed} in {recipe.max_resamples} candidates")
+    raise SceneError(f"no valid {recipe.layout} scene for seed {seed} in {recipe.max_resamples} candidates")
