@@ -118,8 +118,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     objects = args.objects or (TEST_OBJECTS if args.split == "test" else "ycb-train,procedural")
     spec = DatasetSpec(objects, args.scenes, args.views, args.seed, args.split)
     report = generate_dataset(spec, Path(args.out), workers=args.workers, progress=not args.quiet)
+    failed = f", {report.failed} could not be built (listed in the card)" if report.failed else ""
     print(
-        f"{args.out}: {report.generated} scenes generated, {report.skipped} already done, "
+        f"{args.out}: {report.generated} scenes generated, {report.skipped} already done{failed}, "
         f"{report.total_s:.1f} s; card in {Path(args.out) / 'dataset.json'}"
     )
     return 0
@@ -159,7 +160,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     model = ModelConfig(
         fusion=not args.no_fusion, multi_label=not args.single_label, anchor_shift=not args.uniform_anchors
     )
-    final = train(Path(args.data), Path(args.out), config, model, device=args.device, resume=args.resume)
+    folders = [Path(d) for d in args.data]
+    final = train(folders, Path(args.out), config, model, device=args.device, resume=args.resume)
     print(f"trained weights in {final}; losses in {Path(args.out) / 'losses.csv'}")
     return 0
 
@@ -260,7 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_eval_offline)
 
     p = sub.add_parser("train", help="train HGGD (GHM + NMG) on a dataset's train split")
-    p.add_argument("--data", required=True, help="dataset folder (hggd-sim dataset --out)")
+    p.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        metavar="DIR",
+        help="dataset folders (hggd-sim dataset --out); their train views are joined in this order",
+    )
     p.add_argument("--out", required=True, help="run folder: last.pt, model.pt, losses.csv, train.json")
     p.add_argument("--epochs", type=int, default=3)
     p.add_argument("--batch-size", type=int, default=4)

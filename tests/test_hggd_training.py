@@ -70,6 +70,10 @@ def test_train_view_targets_match_the_labels(view, data_dir):
     R = view.label_T_camera[:, :3, :3]
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
     assert len(ViewDataset(data_dir, "train", MC)) == 1
+    joined = ViewDataset([data_dir, data_dir], "train", MC)  # folders are joined in order
+    assert joined.views == [view.path, view.path]
+    with pytest.raises(HggdSimError, match="no dataset folder"):
+        ViewDataset([], "train", MC)
     with pytest.raises(HggdSimError, match="no finished views"):
         ViewDataset(data_dir, "val", MC)
     with pytest.raises(HggdSimError, match="not a dataset folder"):

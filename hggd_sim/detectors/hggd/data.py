@@ -1,15 +1,15 @@
 """Training views of a ``hggd-sim dataset`` folder, with their HGGD targets.
 
 :class:`ViewDataset` lists the views of the scenes of one split (from each finished
-scene's ``scene.json``; unfinished scenes, without ``done.json``, are skipped) and loads
-one view as a :class:`TrainView`: the network input, the heatmap and grid targets
-(:mod:`.targets`), and the labels both as HGGD tuples and as camera-frame 6-DoF grasps
-(for the region targets).
+scene's ``done.json``; unfinished scenes, and scenes that could not be built, are
+skipped) and loads one view as a :class:`TrainView`: the network input, the heatmap and
+grid targets (:mod:`.targets`), and the labels both as HGGD tuples and as camera-frame
+6-DoF grasps (for the region targets).
 """
 
 from __future__ import annotations
 
-import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +19,7 @@ from hggd_sim.detectors.hggd.config import ModelConfig
 from hggd_sim.detectors.hggd.ghm import preprocess
 from hggd_sim.detectors.hggd.targets import GridTargets, grid_targets, heatmap_target
 from hggd_sim.errors import HggdSimError
-from hggd_sim.labels.dataset import DONE
+from hggd_sim.labels.dataset import scene_dirs
 from hggd_sim.labels.evaluate import read_observation
 from hggd_sim.labels.view_labels import ViewLabels, read_view_labels
 from hggd_sim.transforms import invert
@@ -56,12 +56,8 @@ def split_views(data: Path, split: str) -> list[Path]:
     if not (data / "scenes").is_dir():
         raise HggdSimError(f"{data}: not a dataset folder (no scenes/ inside)")
     views = []
-    for scene_dir in sorted((data / "scenes").iterdir()):
-        if not (scene_dir / DONE).is_file():
-            continue
-        meta = json.loads((scene_dir / "scene.json").read_text())
-        if meta.get("split") == split:
-            views += sorted(p for p in scene_dir.glob("view_*") if p.is_dir())
+    for scene_dir in scene_dirs(data, split):
+        views += sorted(p for p in scene_dir.glob("view_*") if p.is_dir())
     return views
 
 
@@ -90,12 +86,21 @@ def load_view(view_dir: Path, config: ModelConfig) -> TrainView:
 
 
 class ViewDataset:
-    """The views of one split, loaded on demand (``len``, ``[i]``)."""
+    """The views of one split of one or more dataset folders, in the order given, loaded on
+    demand (``len``, ``[i]``)."""
 
-    def __init__(self, data: Path, split: str, config: ModelConfig = ModelConfig()) -> None:
-        self.views = split_views(data, split)
-        if not self.views:
-            raise HggdSimError(f"{data}: no finished views in split '{split}'")
+    def __init__(
+        self, data: Path | Sequence[Path], split: str, config: ModelConfig = ModelConfig()
+    ) -> None:
+        folders = [Path(data)] if isinstance(data, (str, Path)) else [Path(d) for d in data]
+        if not folders:
+            raise HggdSimError("no dataset folder given")
+        self.views = []
+        for folder in folders:
+            found = split_views(folder, split)
+            if not found:
+                raise HggdSimError(f"{folder}: no finished views in split '{split}'")
+            self.views += found
         self.config = config
 
     def __len__(self) -> int:

@@ -33,6 +33,7 @@ import csv
 import math
 import platform
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -285,7 +286,7 @@ def _lr_factor(step: int, total: int, warmup: int) -> float:
 
 
 def train(
-    data: Path,
+    data: Path | Sequence[Path],
     out: Path,
     config: TrainConfig = TrainConfig(),
     model_config: ModelConfig = ModelConfig(),
@@ -308,10 +309,14 @@ def train(
         raise HggdSimError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    dataset = ViewDataset(data, "train", model_config)
+    folders = [Path(data)] if isinstance(data, (str, Path)) else [Path(d) for d in data]
+    dataset = ViewDataset(folders, "train", model_config)
     steps_per_epoch = len(dataset) // config.batch_size
     if steps_per_epoch == 0:
-        raise HggdSimError(f"{data}: {len(dataset)} train views, fewer than one batch of {config.batch_size}")
+        names = ", ".join(map(str, folders))
+        raise HggdSimError(
+            f"{names}: {len(dataset)} train views, fewer than one batch of {config.batch_size}"
+        )
     total_steps = steps_per_epoch * config.epochs
     if config.max_steps:
         total_steps = min(total_steps, config.max_steps)
@@ -340,7 +345,7 @@ def train(
         torch.set_rng_state(payload["torch_rng"])
 
     card = {
-        "data": str(Path(data).resolve()),
+        "data": [str(f.resolve()) for f in folders],
         "train_views": len(dataset),
         "train": asdict(config),
         "model": model_config.to_json(),
