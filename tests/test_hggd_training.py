@@ -156,6 +156,7 @@ def test_train_killed_and_resumed_continues_the_same_run(data_dir, tmp_path):
         torch.testing.assert_close(a, b, msg=k)
     card = json.loads((out / "train.json").read_text())
     assert card["steps"] == 4 and card["train_views"] == 1
+    assert card["data"] == [str(data_dir.resolve())]
 
 
 def test_training_on_a_frozen_ghm_changes_only_nmg(data_dir, tmp_path):

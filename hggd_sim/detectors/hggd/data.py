@@ -92,11 +92,11 @@ class ViewDataset:
     def __init__(
         self, data: Path | Sequence[Path], split: str, config: ModelConfig = ModelConfig()
     ) -> None:
-        folders = [Path(data)] if isinstance(data, (str, Path)) else [Path(d) for d in data]
-        if not folders:
+        self.folders = [Path(data)] if isinstance(data, (str, Path)) else [Path(d) for d in data]
+        if not self.folders:
             raise HggdSimError("no dataset folder given")
         self.views = []
-        for folder in folders:
+        for folder in self.folders:
             found = split_views(folder, split)
             if not found:
                 raise HggdSimError(f"{folder}: no finished views in split '{split}'")

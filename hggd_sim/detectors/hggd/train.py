@@ -309,11 +309,10 @@ def train(
         raise HggdSimError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    folders = [Path(data)] if isinstance(data, (str, Path)) else [Path(d) for d in data]
-    dataset = ViewDataset(folders, "train", model_config)
+    dataset = ViewDataset(data, "train", model_config)
     steps_per_epoch = len(dataset) // config.batch_size
     if steps_per_epoch == 0:
-        names = ", ".join(map(str, folders))
+        names = ", ".join(map(str, dataset.folders))
         raise HggdSimError(
             f"{names}: {len(dataset)} train views, fewer than one batch of {config.batch_size}"
         )
@@ -345,7 +344,7 @@ def train(
         torch.set_rng_state(payload["torch_rng"])
 
     card = {
-        "data": [str(f.resolve()) for f in folders],
+        "data": [str(f.resolve()) for f in dataset.folders],
         "train_views": len(dataset),
         "train": asdict(config),
         "model": model_config.to_json(),
