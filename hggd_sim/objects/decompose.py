@@ -90,7 +90,7 @@ def solid_hull(points: np.ndarray) -> np.ndarray | None:
     FLAT_THICKNESS_M about its plane; None for a hull thinner than a plane (a line or point),
     which has no collision volume to keep."""
     centred = points - points.mean(axis=0)
-    _, spread, axes = np.linalg.svd(centred, full_matrices=False)
+    axes = np.linalg.svd(centred, full_matrices=False)[2]
     extent = np.abs(centred @ axes.T).max(axis=0)
     if len(points) < 3 or extent[1] < FLAT_M:
         return None
@@ -142,10 +142,10 @@ def decompose(
     root = Path(cache_dir) if cache_dir is not None else cache_root() / "decompositions"
     roots = [root] if cache_dir is not None else None
     hulls = lookup(mesh, params, roots)
-    if hulls is None:
+    if hulls is None:  # run_coacd returns solid hulls already
         hulls = run_coacd(mesh, params)
         store(mesh, params, hulls, root)
-        hulls = _read(root / _entry_name(mesh, params)) or hulls
+        return _read(root / _entry_name(mesh, params)) or hulls
     hulls = solid_hulls(hulls)
     if not hulls:
         raise MeshError(mesh.name, "every cached convex part is degenerate (flat or a line)")

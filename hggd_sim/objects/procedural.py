@@ -159,23 +159,23 @@ _MAKERS = {
     "slab": _slab,
 }
 
-#: family -> (its kinds, its set name, its object-name prefix, its default count)
+#: family -> (its kinds, its set name, its object-name prefix, its default count, the
+#: entropy appended to its seed sequences: none for the first family, so its shapes stay)
 FAMILIES = {
-    "graspable": (KINDS, "procedural", "proc", DEFAULT_COUNT),
-    "wide": (WIDE_KINDS, "procedural-wide", "wide", DEFAULT_WIDE_COUNT),
+    "graspable": (KINDS, "procedural", "proc", DEFAULT_COUNT, ()),
+    "wide": (WIDE_KINDS, "procedural-wide", "wide", DEFAULT_WIDE_COUNT, (1,)),
 }
 
 
 def _generate(seed: int, index: int, kind: str, family: str = "graspable") -> trimesh.Trimesh:
-    entropy = [seed, index, 1] if family == "graspable" else [seed, index, 1, 1]
-    return _MAKERS[kind](np.random.default_rng(np.random.SeedSequence(entropy)))
+    tag = FAMILIES[family][4]
+    return _MAKERS[kind](np.random.default_rng(np.random.SeedSequence([seed, index, 1, *tag])))
 
 
 def shape_kind(seed: int, index: int, family: str = "graspable") -> str:
     """Kinds cycle, in an order shuffled per block of len(kinds) by the seed."""
-    kinds = FAMILIES[family][0]
-    entropy = [seed, index // len(kinds), 0] if family == "graspable" else [seed, index // len(kinds), 0, 1]
-    block = np.random.default_rng(np.random.SeedSequence(entropy))
+    kinds, tag = FAMILIES[family][0], FAMILIES[family][4]
+    block = np.random.default_rng(np.random.SeedSequence([seed, index // len(kinds), 0, *tag]))
     return kinds[block.permutation(len(kinds))[index % len(kinds)]]
 
 
@@ -183,7 +183,7 @@ def procedural_sources(
     count: int | None = None, seed: int = 0, family: str = "graspable"
 ) -> list[ObjectSource]:
     """``count`` shapes of ``family`` (``graspable`` or ``wide``); count None: the default."""
-    _, base, prefix, default = FAMILIES[family]
+    _, base, prefix, default, _ = FAMILIES[family]
     count = default if count is None else count
     set_name = base if (count, seed) == (default, 0) else f"{base}:{count}?seed={seed}"
     sources = []

@@ -33,6 +33,8 @@ NAMED = (
     "shapenet:PATH",
 )
 PROCEDURAL = {"procedural": "graspable", "procedural-wide": "wide"}
+#: The words that start a set spec (a comma-separated part that starts otherwise is a path's).
+_SET_WORDS = frozenset(name.partition(":")[0] for name in NAMED)
 
 
 def _split_query(text: str) -> tuple[str, dict[str, str]]:
@@ -95,15 +97,7 @@ def _split_specs(spec: str) -> list[str]:
     parts: list[str] = []
     for piece in spec.split(","):
         starts = piece.strip().split(":")[0].split("?")[0]
-        if parts and starts not in (
-            "ycb",
-            "ycb-train",
-            "ycb-test",
-            "procedural",
-            "procedural-wide",
-            "mesh-dir",
-            "shapenet",
-        ):
+        if parts and starts not in _SET_WORDS:
             parts[-1] += "," + piece
         else:
             parts.append(piece)
