@@ -9,7 +9,9 @@ call. Variants, each a change the issue asks to measure:
 * ``fp32``: float32 throughout, NMG as trained (batch norm, Conv1d);
 * ``bf16``: bfloat16 autocast with channels-last images;
 * ``bf16+fused``: bf16, and NMG with its batch norms folded into plain GEMMs
-  (:class:`hggd_sim.detectors.hggd.nmg.FusedNMG`), the default.
+  (:class:`hggd_sim.detectors.hggd.nmg.FusedNMG`), the default;
+* ``clear``: ``bf16+fused`` with the ``hggd-clear`` policy's finger checks (5 mm
+  clearance, 1.5 cm occluded band; ``policies/hggd-clear.toml``).
 
 Prints a table of median milliseconds per stage and in all; target: median <= 150 ms.
 """
@@ -34,6 +36,7 @@ def main() -> None:
 
     from hggd_sim.detectors.base import run_detect
     from hggd_sim.detectors.hggd.detector import HggdDetector, HggdSettings
+    from hggd_sim.detectors.registry import load_policy
     from hggd_sim.render.observer import Observer
     from hggd_sim.scene.generate import ObjectPool, build_scene
     from hggd_sim.task import load_task
@@ -44,7 +47,7 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=6)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--variants", default="fp32,bf16,bf16+fused")
+    parser.add_argument("--variants", default="fp32,bf16,bf16+fused,clear")
     args = parser.parse_args()
 
     task = load_task("pile").with_objects(args.objects)
@@ -59,6 +62,7 @@ def main() -> None:
         "fp32": replace(base, bf16=False, fused_nmg=False),
         "bf16": replace(base, bf16=True, fused_nmg=False),
         "bf16+fused": replace(base, bf16=True, fused_nmg=True),
+        "clear": replace(load_policy("hggd-clear").settings, checkpoint=args.checkpoint),
     }
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.scenes} pile scenes "

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from hggd_sim.detectors.gripper_cloud import gripper_box_point_counts, occluded_finger_points
+from hggd_sim.detectors.gripper_cloud import FINGER_BOXES, gripper_box_point_counts, occluded_finger_points
 from hggd_sim.grasp.gripper import BOX_NAMES, gripper_boxes
 from hggd_sim.transforms import make_T
 
@@ -44,6 +45,15 @@ def test_matches_a_brute_force_count():
         inside = np.all((q[:, None] >= b.lower) & (q[:, None] <= b.upper), axis=2).any(axis=1)
         assert counts[i] == inside.sum()
     assert counts.sum() > 0
+    # Only the fingers, each grown by 5 mm on every side.
+    fingers = [BOX_NAMES.index(name) for name in FINGER_BOXES]
+    grown = gripper_box_point_counts(T, widths, points, names=FINGER_BOXES, inflate_m=0.005)
+    for i in range(5):
+        q = (points - T[i, :3, 3]) @ T[i, :3, :3]
+        b = gripper_boxes(widths[i])
+        lo, hi = b.lower[fingers] - 0.005, b.upper[fingers] + 0.005
+        assert grown[i] == np.all((q[:, None] >= lo) & (q[:, None] <= hi), axis=2).any(axis=1).sum()
+    assert grown.sum() > 0
 
 
 # A camera 1 m above the table looking straight down (camera y = world -y).
@@ -80,17 +90,50 @@ def test_fingers_just_behind_the_seen_surface_are_in_the_object():
     assert hidden(0.29, block, width=0.02) > 0 and hidden(0.29, block, width=0.085) == 0
 
 
+def _opening_host(**settings):
+    """An HGGD detector without its network: only the opening search is exercised."""
+    from hggd_sim.detectors.hggd.detector import HggdSettings, _CheckpointDetector
+
+    host = _CheckpointDetector.__new__(_CheckpointDetector)
+    host.settings = HggdSettings(**settings)
+    return host
+
+
+def _choose(host, obs, T, opening, points):
+    from scipy.spatial import cKDTree
+
+    return host._choose_opening(obs, T, np.asarray(opening), np.ones(len(T)), points, cKDTree(points))
+
+
 def test_hggd_opens_a_grasp_past_the_unseen_back_of_an_object():
     from types import SimpleNamespace
 
-    from hggd_sim.detectors.hggd.detector import HggdSettings, _CheckpointDetector
-
     obs = SimpleNamespace(depth_m=_depth(0.3, half_width_m=0.02), K=K, T_world_camera=T_WC)
     T = np.stack([make_T(DOWN, [0.0, 0.0, 0.29]), make_T(DOWN, [0.0, 0.0, 0.29])])
-    host = SimpleNamespace(settings=HggdSettings(occlusion_band_m=0.025))
-    open_past = _CheckpointDetector._open_past_hidden
-    T_out, opening, _ = open_past(host, obs, T, np.array([0.02, 0.085]), np.ones(2))
-    assert len(T_out) == 2 and 0.02 < opening[0] <= 0.085 and opening[1] == 0.085
+    host = _opening_host(occlusion_band_m=0.025)
+    far = np.array([[1.0, 1.0, 1.0]])  # no observed point near the gripper
+    T_out, opening, _ = _choose(host, obs, T, [0.02, 0.085], far)
+    assert len(T_out) == 2 and 0.02 < opening[0] < 0.085 and opening[1] == 0.085
     # Under a wide box top no opening gets the fingers out: the grasp is dropped.
     obs.depth_m = _depth(0.3)
-    assert len(open_past(host, obs, T, np.array([0.02, 0.085]), np.ones(2))[0]) == 0
+    assert len(_choose(host, obs, T, [0.02, 0.085], far)[0]) == 0
+
+
+def test_hggd_keeps_its_fingers_clear_of_the_observed_points():
+    from types import SimpleNamespace
+
+    obs = SimpleNamespace(depth_m=_depth(0.0), K=K, T_world_camera=T_WC)
+    T = make_T(DOWN, [0.0, 0.0, 0.05])[None]
+    # A 42 mm block's side faces (world x = +-21 mm) beside the pads' inner faces.
+    z = np.linspace(0.04, 0.06, 5)
+    faces = np.array([[sx * 0.021, 0.0, zz] for sx in (-1, 1) for zz in z])
+    host = _opening_host(finger_clearance_m=0.005)
+    _, opening, _ = _choose(host, obs, T, [0.04], faces)
+    # At 40 and 50 mm the faces are within 5 mm of the pads; 60 mm leaves them 9 mm.
+    assert opening[0] == pytest.approx(0.06)
+    assert _choose(_opening_host(finger_clearance_m=0.0), obs, T, [0.04], faces)[1][0] == 0.04
+    # A point 3 mm beside the fully open pad's outer face (50.5 mm out), 4 mm in front of
+    # the pinch point (clear of the follower link), blocks the approach.
+    beside = np.vstack([faces, [0.0535, 0.0, 0.046]])
+    assert len(_choose(host, obs, T, [0.04], beside)[0]) == 0
+    assert len(_choose(_opening_host(finger_clearance_m=0.002), obs, T, [0.04], beside)[0]) == 1

@@ -13,10 +13,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hggd_sim.grasp.codec import project, surface_depth_at
 from hggd_sim.grasp.gripper import BOX_NAMES, gripper_boxes
 from hggd_sim.render.pointcloud import pixel_rays
-from hggd_sim.transforms import apply, invert
+from hggd_sim.transforms import invert
 
 
 def gripper_box_point_counts(
@@ -24,7 +23,9 @@ def gripper_box_point_counts(
     opening_m: np.ndarray | float,
     points: np.ndarray,
     tree: cKDTree | None = None,
-    grasps_per_batch: int = 128,
+    grasps_per_batch: int = 256,
+    names: tuple[str, ...] = BOX_NAMES,
+    inflate_m: float = 0.0,
 ) -> np.ndarray:
     """(N,) int64, how many of the points lie inside some 2F-85 box of each grasp.
 
@@ -34,6 +35,9 @@ def gripper_box_point_counts(
         points: (M, 3) points in the same frame, metres.
         tree: a KD-tree over ``points`` (built if not given).
         grasps_per_batch: grasps handled per vectorised batch (bounds memory).
+        names: the boxes checked (:data:`BOX_NAMES`; default all).
+        inflate_m: each box grows by this on every side: a point closer than that to a
+            box counts as inside it (a clearance margin).
     """
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
     n = len(T)
@@ -42,24 +46,28 @@ def gripper_box_point_counts(
     if n == 0 or len(points) == 0:
         return counts
     boxes = gripper_boxes(np.broadcast_to(np.asarray(opening_m, dtype=np.float64), (n,)))
-    lower, upper = boxes.lower, boxes.upper  # (N, B, 3), grasp frame
-    lo, hi = lower.min(axis=1), upper.max(axis=1)  # (N, 3) bounds of all boxes
-    mid = np.einsum("nij,nj->ni", T[:, :3, :3], 0.5 * (lo + hi)) + T[:, :3, 3]  # world
-    reach = np.linalg.norm(0.5 * (hi - lo), axis=1)
+    pick = [BOX_NAMES.index(name) for name in names]
+    half = boxes.half_extent[:, pick] + inflate_m  # (N, B, 3), grasp frame
+    R = T[:, :3, :3]
+    centre = np.einsum("nij,nbj->nbi", R, boxes.center[:, pick]) + T[:, None, :3, 3]  # world
     tree = cKDTree(points) if tree is None else tree
+    n_box = len(pick)
     for start in range(0, n, grasps_per_batch):
         idx = np.arange(start, min(n, start + grasps_per_batch))
-        near = tree.query_ball_point(mid[idx], reach[idx], return_sorted=False)
-        sizes = np.fromiter((len(a) for a in near), dtype=np.int64, count=len(idx))
+        # One ball query per box (its circumscribed sphere), then the exact box test.
+        c, h = centre[idx].reshape(-1, 3), half[idx].reshape(-1, 3)
+        near = tree.query_ball_point(c, np.linalg.norm(h, axis=1), return_sorted=False)
+        sizes = np.fromiter((len(a) for a in near), dtype=np.int64, count=len(near))
         if sizes.sum() == 0:
             continue
-        g = np.repeat(idx, sizes)
-        d = points[np.concatenate([np.asarray(a, dtype=np.int64) for a in near])] - T[g, :3, 3]
-        q = np.einsum("pi,pij->pj", d, T[g, :3, :3])  # grasp-frame coordinates
-        keep = np.all((q >= lo[g]) & (q <= hi[g]), axis=1)
-        g, q = g[keep], q[keep]
-        inside = np.all((q[:, None] >= lower[g]) & (q[:, None] <= upper[g]), axis=2).any(axis=1)
-        counts[idx] = np.bincount(g[inside] - start, minlength=len(idx))
+        box = np.repeat(np.arange(len(near)), sizes)
+        pt = np.concatenate([np.asarray(a, dtype=np.int64) for a in near])
+        g = box // n_box  # grasp, within the batch
+        q = np.einsum("pi,pij->pj", points[pt] - c[box], R[idx[g]])  # from the box centre, grasp axes
+        inside = np.all(np.abs(q) <= h[box], axis=1)
+        # A point inside two overlapping boxes counts once.
+        key = np.unique(g[inside] * len(points) + pt[inside])
+        counts[idx] = np.bincount(key // len(points), minlength=len(idx))
     return counts
 
 
@@ -101,17 +109,23 @@ def occluded_finger_points(
         grid = np.stack(np.meshgrid(*(np.linspace(-1, 1, c) for c in (cx, cy, cz)), indexing="ij"), -1)
         samples.append(centre[:, f, None] + half[:, f, None] * grid.reshape(1, -1, 3))
     local = np.concatenate(samples, axis=1)  # (N, P, 3) grasp frame
-    world = np.einsum("nij,npj->npi", T[:, :3, :3], local) + T[:, None, :3, 3]
     T_wc = np.asarray(T_world_camera, dtype=np.float64)
-    cam = apply(invert(T_wc), world.reshape(-1, 3))
+    T_cg = invert(T_wc) @ T
+    cam = (local @ T_cg[:, :3, :3].transpose(0, 2, 1) + T_cg[:, None, :3, 3]).reshape(-1, 3)
+    uvw = cam @ np.asarray(K, dtype=np.float64).T
     z = cam[:, 2]
-    ahead = z > 0
-    u, v = np.full(len(z), -1.0), np.full(len(z), -1.0)
-    u[ahead], v[ahead] = project(cam[ahead], K)
-    d = surface_depth_at(depth_m, u, v)  # 0 outside the image
-    # World height of the observed surface at each pixel: table pixels are not objects.
     h, w = depth_m.shape
-    col, row = np.clip(np.rint(u), 0, w - 1).astype(int), np.clip(np.rint(v), 0, h - 1).astype(int)
-    surface_z = (pixel_rays(K, w, h)[row, col] @ T_wc[2, :3]) * d + T_wc[2, 3]
-    hidden = ahead & (d > 0) & (z > d + surface_m) & (z < d + band_m) & (surface_z > table_top_z + surface_m)
-    return hidden.reshape(n, -1).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        col, row = np.rint(uvw[:, 0] / z), np.rint(uvw[:, 1] / z)
+    seen = (z > 0) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    idx = np.flatnonzero(seen)
+    col, row = col[idx].astype(np.int64), row[idx].astype(np.int64)
+    d = depth_m[row, col].astype(np.float64)
+    zi = z[idx]
+    behind = (d > 0) & (zi > d + surface_m) & (zi < d + band_m)
+    idx, col, row, d = idx[behind], col[behind], row[behind], d[behind]
+    # World height of the observed surface at those pixels: table pixels are not objects.
+    ray = pixel_rays(K, w, h)[row, col]
+    surface_z = (ray @ T_wc[2, :3]) * d + T_wc[2, 3]
+    idx = idx[surface_z > table_top_z + surface_m]
+    return np.bincount(idx // local.shape[1], minlength=n).astype(np.int64)

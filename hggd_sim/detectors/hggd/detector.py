@@ -13,8 +13,11 @@
    the 2F-85-sized finger boxes and the approach corridor must hold no point,
    and at least ``min_points_between`` points must lie between the jaws; and, as the
    gripper approaches fully open, no point inside its exact open boxes (as ``antipodal``);
-   optionally (``occlusion_band_m``) the unseen space just behind the observed surface
-   counts as occupied, and a grasp opens wider until its fingers are out of it;
+   optionally, two stricter checks on the fingers (pads and follower links): no observed
+   point within ``finger_clearance_m`` of them, and (``occlusion_band_m``) none of them in
+   the unseen space just behind the observed surface, which counts as occupied. A grasp
+   whose fingers fail either check fully open (the approach) is dropped; the others open
+   wider until their fingers pass (:meth:`_CheckpointDetector._choose_opening`);
 4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score, the best ``max_grasps``.
 
 ``heatmap-4dof`` (:class:`Heatmap4DofDetector`) is the planar method HGGD improves on: the
@@ -38,7 +41,7 @@ from scipy.spatial import cKDTree
 from hggd_sim.detectors.base import StageTimer
 from hggd_sim.detectors.cloud import CloudSettings, crop_to_workspace, cropped_world_points, voxel_downsample
 from hggd_sim.detectors.filters import ExecutionLimits, execution_mask, lift_to_clear_table, table_free
-from hggd_sim.detectors.gripper_cloud import gripper_box_point_counts, occluded_finger_points
+from hggd_sim.detectors.gripper_cloud import FINGER_BOXES, gripper_box_point_counts, occluded_finger_points
 from hggd_sim.detectors.hggd.config import InferenceConfig
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.antipodal import AntipodalConfig
@@ -68,10 +71,14 @@ class HggdSettings:
         limits: the execution filters.
         min_points_between: cloud points required between the jaws (HGGD: more than 2).
         occlusion_band_m: if positive, the space this deep behind the observed surface
-            counts as occupied: each grasp opens (1 cm steps, up to 85 mm) until its
-            fingers leave it, or is dropped (:func:`occluded_finger_points`). Off by
-            default: 0.025 raises CFR 0.822 -> 0.892 and lowers CR 0.635 -> 0.589 on the
-            160 test views, AS 0.516 -> 0.509 (``policies/hggd-occlusion.toml``).
+            counts as occupied (:func:`occluded_finger_points`): a grasp whose fingers are
+            in it fully open is dropped, the others open (1 cm steps, up to 85 mm) until
+            their fingers leave it. Off by default.
+        finger_clearance_m: if positive, no observed point may lie within this of a finger
+            box (pads and follower links), fully open or at the returned opening; the
+            opening is chosen as for ``occlusion_band_m``, and with it. Off by default.
+            ``policies/hggd-clear.toml`` sets 5 mm and a 15 mm band: on the 160 test views
+            CFR 0.822 -> 0.954, CR 0.635 -> 0.587, AS 0.516 -> 0.519.
         width_margin_m: added to each returned width (at most 85 mm) after the checks, which
             use the predicted width (see :meth:`_finish`).
         max_grasps: grasps returned at most.
@@ -86,6 +93,7 @@ class HggdSettings:
     limits: ExecutionLimits = field(default_factory=ExecutionLimits)
     min_points_between: int = 3
     occlusion_band_m: float = 0.0
+    finger_clearance_m: float = 0.0
     width_margin_m: float = 0.02
     max_grasps: int = 50
     bf16: bool = True
@@ -98,6 +106,9 @@ class HggdSettings:
             raise ConfigError("", "max_grasps", "must be at least 1")
         if self.threads < 0:
             raise ConfigError("", "threads", "must be >= 0")
+        for name in ("occlusion_band_m", "finger_clearance_m"):
+            if getattr(self, name) < 0:
+                raise ConfigError("", name, f"must be >= 0, got {getattr(self, name)}")
 
     def checkpoint_path(self) -> Path:
         from hggd_sim.paths import REPO_ROOT
@@ -159,39 +170,56 @@ class _CheckpointDetector:
             ok = point_cloud_collisions(T, width, points, FingerBoxSpec.for_2f85()).accepted(
                 s.min_points_between
             )
+            tree = cKDTree(points)
             if ok.any():
-                ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, cKDTree(points)) == 0
+                ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, tree) == 0
             T, width, score = T[ok], width[ok], score[ok]
             # The checks above used the predicted width: a grasp whose fingers would touch the
             # observed object at that width is mis-centred and is rejected. The jaws are then
             # asked to open wider than predicted, so that width errors do not put a finger
             # into the object.
             opening = np.clip(width + s.width_margin_m, MIN_WIDTH_M, MAX_WIDTH_M)
-            if len(T) and s.occlusion_band_m > 0:
-                T, opening, score = self._open_past_hidden(obs, T, opening, score)
+            if len(T) and (s.occlusion_band_m > 0 or s.finger_clearance_m > 0):
+                T, opening, score = self._choose_opening(obs, T, opening, score, points, tree)
         with timer.stage("nms"):
             result = grasp_nms(Grasps(T, opening, score).sorted(), DETECTOR_NMS)[: s.max_grasps]
         return result
 
-    def _open_past_hidden(self, obs, T, opening, score):
-        """Open each grasp until its fingers leave the occluded band behind the observed
-        surface (:func:`occluded_finger_points`), in steps of ``OPENING_STEP_M`` up to the
-        full 85 mm; drop the grasps whose fingers stay in it."""
-        s = self.settings
-        levels = np.unique(np.r_[np.arange(0.0, MAX_WIDTH_M, OPENING_STEP_M), MAX_WIDTH_M])
-        chosen = np.full(len(T), np.nan)
-        for extra in levels:
-            todo = np.flatnonzero(np.isnan(chosen))
-            trial = np.minimum(opening[todo] + extra, MAX_WIDTH_M)
-            hidden = occluded_finger_points(
-                T[todo], trial, obs.depth_m, obs.K, obs.T_world_camera, s.occlusion_band_m,
-                table_top_z=s.limits.table_top_z,
-            )
-            chosen[todo[hidden == 0]] = trial[hidden == 0]
-            if not np.isnan(chosen).any() or (trial >= MAX_WIDTH_M).all():
+    def _choose_opening(self, obs, T, opening, score, points, tree):
+        """The narrowest opening, from ``opening`` up in steps of ``OPENING_STEP_M`` to the
+        full 85 mm, whose fingers are clear (:meth:`_fingers_clear`); a grasp whose fingers
+        are not clear fully open (the approach) is dropped."""
+        keep = self._fingers_clear(obs, T, np.full(len(T), MAX_WIDTH_M), points, tree)
+        T, opening, score = T[keep], opening[keep], score[keep]
+        chosen = np.full(len(T), MAX_WIDTH_M)
+        todo = np.arange(len(T))
+        for extra in np.arange(0.0, MAX_WIDTH_M, OPENING_STEP_M):
+            trial = opening[todo] + extra
+            todo = todo[trial < MAX_WIDTH_M]
+            trial = trial[trial < MAX_WIDTH_M]
+            if len(todo) == 0:
                 break
-        keep = ~np.isnan(chosen)
-        return T[keep], chosen[keep], score[keep]
+            clear = self._fingers_clear(obs, T[todo], trial, points, tree)
+            chosen[todo[clear]] = trial[clear]
+            todo = todo[~clear]
+        return T, chosen, score
+
+    def _fingers_clear(self, obs, T, opening, points, tree) -> np.ndarray:
+        """(N,) bool: at ``opening``, no observed point within ``finger_clearance_m`` of a
+        finger box, and no finger point in the occluded band behind the observed surface
+        (:func:`occluded_finger_points`); each check only where its setting is positive."""
+        s = self.settings
+        clear = np.ones(len(T), dtype=bool)
+        if s.finger_clearance_m > 0 and len(T):
+            clear = gripper_box_point_counts(
+                T, opening, points, tree, names=FINGER_BOXES, inflate_m=s.finger_clearance_m
+            ) == 0
+        if s.occlusion_band_m > 0 and clear.any():
+            clear[clear] = occluded_finger_points(
+                T[clear], opening[clear], obs.depth_m, obs.K, obs.T_world_camera, s.occlusion_band_m,
+                table_top_z=s.limits.table_top_z,
+            ) == 0
+        return clear
 
 
 class HggdDetector(_CheckpointDetector):
