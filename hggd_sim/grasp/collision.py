@@ -80,6 +80,7 @@ def point_cloud_collisions(
     points: np.ndarray,
     spec: FingerBoxSpec = FingerBoxSpec(),
     grasps_per_batch: int = 256,
+    tree: cKDTree | None = None,
 ) -> PointCloudCollision:
     """HGGD-style check of N grasps against M observed points.
 
@@ -90,6 +91,7 @@ def point_cloud_collisions(
             first; do that before calling if wanted).
         spec: finger box dimensions.
         grasps_per_batch: grasps handled per vectorised batch (bounds memory).
+        tree: a KD-tree over ``points`` (built if not given).
     """
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
     n = len(T)
@@ -105,7 +107,7 @@ def point_cloud_collisions(
     y_out = 0.5 * width + spec.finger_thickness_m
     half_z = 0.5 * spec.finger_height_m
     reach = np.sqrt(np.maximum(np.abs(tip), np.abs(x_back)) ** 2 + y_out**2 + half_z**2)
-    tree = cKDTree(points)
+    tree = cKDTree(points) if tree is None else tree
     for start in range(0, n, grasps_per_batch):
         idx = np.arange(start, min(n, start + grasps_per_batch))
         near = tree.query_ball_point(T[idx, :3, 3], reach[idx], return_sorted=False)

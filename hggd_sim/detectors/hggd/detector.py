@@ -167,10 +167,10 @@ class _CheckpointDetector:
             else:
                 world = crop_to_workspace(cloud_camera, obs.T_world_camera, s.cloud, s.limits)
             points = voxel_downsample(world, s.cloud.voxel_m)
-            ok = point_cloud_collisions(T, width, points, FingerBoxSpec.for_2f85()).accepted(
+            tree = cKDTree(points)
+            ok = point_cloud_collisions(T, width, points, FingerBoxSpec.for_2f85(), tree=tree).accepted(
                 s.min_points_between
             )
-            tree = cKDTree(points)
             if ok.any():
                 ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, tree) == 0
             T, width, score = T[ok], width[ok], score[ok]
