@@ -135,3 +135,27 @@ def to_table(obj: Any) -> Any:
     if isinstance(obj, (tuple, list)):
         return [to_table(v) for v in obj]
     return obj
+
+
+def differing_fields(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Sorted dotted names where two JSON values differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[str] = []
+        for key in sorted(set(a) | set(b)):
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if key not in a or key not in b:
+                out.append(name)
+            else:
+                out.extend(differing_fields(a[key], b[key], name))
+        return out
+    same = a == b and type(a) is type(b)
+    return [] if same else [prefix or "<root>"]
+
+
+def lookup_dotted(data: Any, dotted: str) -> Any:
+    """The value at a dotted name of nested dicts, or ``"<absent>"``."""
+    for key in dotted.split("."):
+        if not isinstance(data, dict) or key not in data:
+            return "<absent>"
+        data = data[key]
+    return data

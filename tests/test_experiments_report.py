@@ -99,9 +99,22 @@ def test_report_tables_and_plots(tmp_path):
     # failure breakdown in taxonomy order: success no_grasp unreachable collision empty slipped sim_error
     assert "| tiny | random | 3 | 1 | 0 | 0 | 1 | 1 | 0 |" in text
     assert "No offline-evaluation results" in text
+    assert "Episode rules: version 2." in text and "different episode rules" not in text
     for name in ("success_rate.png", "outcomes.png"):
         data = (root / name).read_bytes()
         assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_warns_when_cells_ran_under_different_episode_rules(tmp_path):
+    root = tmp_path / "results"
+    for policy in ("random", "oracle"):
+        _write_run(root / f"tiny-{policy}", "tiny", policy, "x:Y", ROWS, _episodes("tiny", policy))
+    config = root / "tiny-oracle" / "config.json"
+    old = json.loads(config.read_text())
+    del old["protocol"]  # a cell from before the field: version 1
+    config.write_text(json.dumps(old))
+    text = write_report(root).read_text()
+    assert "Episode rules: version 1, 2." in text and "different episode rules" in text
 
 
 def _offline(policy, privileged, curve):

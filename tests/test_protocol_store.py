@@ -19,6 +19,7 @@ from hggd_sim.protocol.records import (
 from hggd_sim.protocol.store import (
     ATTEMPTS_FILE,
     EPISODES_FILE,
+    PROTOCOL_VERSION,
     SUMMARY_FILE,
     RunConfig,
     RunConfigMismatch,
@@ -148,6 +149,7 @@ def test_new_run_directory_layout(tmp_path):
         "seed": 0,
         "task_settings": {"num_objects": 5, "layout": "pile"},
         "policy_settings": {"top_k": 20},
+        "protocol": PROTOCOL_VERSION,
     }
     episodes = [json.loads(x) for x in (out / EPISODES_FILE).read_text().splitlines()]
     assert [e["episode"] for e in episodes] == list(range(N_EPISODES))
@@ -246,6 +248,21 @@ def test_mismatch_message_shows_both_values(tmp_path):
     other = RunConfig("pile", "antipodal", 0, {"num_objects": 8, "layout": "pile"}, {"top_k": 20})
     with pytest.raises(RunConfigMismatch, match="stored 5, requested 8"):
         RunStore.open(out, other)
+
+
+def test_a_run_made_under_older_episode_rules_is_not_resumed(tmp_path):
+    out = tmp_path / "run"
+    RunStore.open(out, CONFIG).close()
+    stored = json.loads((out / "config.json").read_text())
+    del stored["protocol"]  # as written before the field existed: version 1
+    (out / "config.json").write_text(json.dumps(stored))
+    assert RunConfig.from_dict(stored).protocol == 1
+    with pytest.raises(RunConfigMismatch, match="rules version 1 .* version 2") as err:
+        RunStore.open(out, CONFIG)
+    assert err.value.field == "protocol"
+    RunStore.open(out, RunConfig(**{**CONFIG.to_dict(), "protocol": 1})).close()  # same rules: resumes
+    with pytest.raises(ConfigError, match="protocol"):
+        RunConfig("pile", "antipodal", 0, protocol=0)
 
 
 def test_a_foreign_directory_is_refused(tmp_path):

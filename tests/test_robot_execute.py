@@ -181,6 +181,20 @@ def test_object_thrown_off_the_table_is_recorded(scene, data) -> None:
     assert result.knocked_off == (1,)
 
 
+def test_an_object_leaving_the_table_while_the_arm_returns_is_found(scene, data) -> None:
+    from hggd_sim.protocol.episode import off_table
+
+    _, _, ex = scene
+    active = np.array([True, True])
+    assert off_table(data, active, ex) == []
+    dof = ex.handles.object_dof[1]
+    data.qvel[dof : dof + 3] = (-1.5, 1.5, 0.5)  # the cube is still moving after an attempt
+    assert off_table(data, active, ex) == []
+    assert return_home(ex, data)  # it leaves the table meanwhile
+    assert off_table(data, active, ex) == [1]
+    assert off_table(data, np.array([True, False]), ex) == []  # already taken out
+
+
 @pytest.fixture()
 def mujoco_warnings() -> list[str]:
     """Collect MuJoCo's warnings instead of printing them and appending to MUJOCO_LOG.TXT."""

@@ -127,7 +127,15 @@ def render_markdown(
                 f"| {_num(s.median_planning_s, 3)} | {_num(s.median_execution_s, 3)} |"
             )
         seeds = sorted({r.config.seed for r in cells})
-        lines += ["", f"Run seed(s): {', '.join(map(str, seeds))}.", ""]
+        rules = sorted({r.config.protocol for r in cells})
+        versions = ", ".join(map(str, rules))
+        lines += ["", f"Run seed(s): {', '.join(map(str, seeds))}. Episode rules: version {versions}.", ""]
+        if len(rules) > 1:
+            lines += [
+                "**Warning:** these cells were run under different episode rules "
+                "(`protocol` in config.json) and are not comparable; rerun the older ones.",
+                "",
+            ]
     outcomes = [o.value for o in Outcome]
     lines += ["## Failure breakdown", "", "Attempt rows per outcome (all rows, no_grasp included).", ""]
     lines += ["| task | policy | " + " | ".join(outcomes) + " |", "|---|---|" + "---|" * len(outcomes)]

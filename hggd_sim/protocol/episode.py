@@ -4,6 +4,8 @@ The loop follows the seed paper's robot experiments: repeat detect-and-grasp unt
 table is clear, the detector returns no grasp, or ``max_attempts`` attempts are used (and,
 as an option of the task, VGN's stop after ``max_consecutive_failures`` failures in a row).
 A ``sim_error`` ends the episode; the run goes on. Every attempt gets exactly one outcome.
+An object that leaves the table during an attempt, or while the arm returns home after it,
+is knocked off by that attempt (episode rules version 2, ``PROTOCOL_VERSION`` in the store).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp, EndReason, EpisodeRecord
 from hggd_sim.render.observer import Observer
 from hggd_sim.robot.execute import ExecutionOptions, ExecutionResult, GraspExecutor
+from hggd_sim.robot.outcomes import on_table
 from hggd_sim.robot.reset import return_home
 from hggd_sim.scene.generate import ObjectPool, build_scene
 from hggd_sim.scene.scene import Scene
@@ -85,6 +88,12 @@ def _record_attempt(recorder, attempt: int, obs, grasps: Grasps, result: Executi
         recorder.log_success_rate(attempt, rate)
 
 
+def off_table(data: mujoco.MjData, active: np.ndarray, executor: GraspExecutor) -> list[int]:
+    """Indices of the ``active`` objects whose centre has left the table (:func:`on_table`)."""
+    present = on_table(data, executor.handles, executor.options.workspace)
+    return [int(i) for i in np.flatnonzero(np.asarray(active, dtype=bool) & ~present)]
+
+
 def run_episode(
     setup: EpisodeSetup,
     episode: int,
@@ -125,14 +134,23 @@ def run_episode(
                 result = executor.attempt(scene.data, grasps)
                 outcome = result.outcome
                 obj = result.object_index if result.object_index >= 0 else None
-                knocked_names = tuple(scene.objects[i].name for i in result.knocked_off)
-                for i in result.knocked_off:
-                    if scene.active[i]:
-                        scene.remove_object(i)
-                        knocked += 1
+                off = [i for i in result.knocked_off if scene.active[i]]
+                for i in off:
+                    scene.remove_object(i)
                 if outcome == Outcome.SUCCESS and obj is not None:
                     scene.remove_object(obj)
                     removed += 1
+                if outcome not in (Outcome.NO_GRASP, Outcome.SIM_ERROR, Outcome.UNREACHABLE):
+                    if not return_home(executor, scene.data):
+                        return_home(executor, scene.data, physics=False)
+                    # An object still moving after the attempt (a cup rolling on its side)
+                    # can leave the table while the arm returns: it is knocked off too.
+                    late = off_table(scene.data, scene.active, executor)
+                    for i in late:
+                        scene.remove_object(i)
+                    off += late
+                knocked += len(off)
+                knocked_names = tuple(scene.objects[i].name for i in off)
                 chosen = None
                 if result.grasp_index >= 0:
                     chosen = ChosenGrasp.from_grasps(grasps, result.grasp_index)
@@ -180,8 +198,6 @@ def run_episode(
                 if limit and failures >= limit:
                     end = EndReason.CONSECUTIVE_FAILURES
                     break
-                if outcome != Outcome.UNREACHABLE and not return_home(executor, scene.data):
-                    return_home(executor, scene.data, physics=False)
     finally:
         if recorder is not None:
             mujoco.set_mjcb_control(None)

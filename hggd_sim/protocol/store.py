@@ -27,6 +27,7 @@ from typing import IO, Any, TypeVar
 import numpy as np
 
 from hggd_sim.atomic import TMP_SUFFIX, atomic_write_bytes, atomic_write_text
+from hggd_sim.config import differing_fields, lookup_dotted
 from hggd_sim.errors import ConfigError, HggdSimError
 from hggd_sim.protocol.metrics import Summary, check_consistent, summarize
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord, RecordError
@@ -38,6 +39,12 @@ SUMMARY_FILE = "summary.json"
 RECORDINGS_DIR = "recordings"
 
 _R = TypeVar("_R", AttemptRecord, EpisodeRecord)
+
+#: Version of the episode rules, stored in every run's config so that runs made under
+#: different rules never resume into one another. 1: knocked-off objects were found only
+#: during an attempt (runs without the field). 2: objects that leave the table while the arm
+#: returns home are knocked off by that attempt too.
+PROTOCOL_VERSION = 2
 
 
 def episode_seed(run_seed: int, index: int) -> int:
@@ -79,6 +86,7 @@ class RunConfig:
         seed: run seed, a non-negative int (0 is a seed like any other).
         task_settings: the resolved task settings, JSON-able (normalised through JSON).
         policy_settings: the resolved policy settings, JSON-able.
+        protocol: the version of the episode rules (:data:`PROTOCOL_VERSION`).
     Keep the number of episodes out of the settings so that a run can be extended.
     """
 
@@ -87,6 +95,7 @@ class RunConfig:
     seed: int
     task_settings: Mapping[str, Any] = field(default_factory=dict)
     policy_settings: Mapping[str, Any] = field(default_factory=dict)
+    protocol: int = PROTOCOL_VERSION
 
     def __post_init__(self) -> None:
         for name in ("task", "policy"):
@@ -105,6 +114,8 @@ class RunConfig:
             if not isinstance(normalised, dict):
                 raise ConfigError("run config", name, "must be a mapping")
             object.__setattr__(self, name, normalised)
+        if isinstance(self.protocol, bool) or not isinstance(self.protocol, int) or self.protocol < 1:
+            raise ConfigError("run config", "protocol", f"must be a positive int, got {self.protocol!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -113,11 +124,13 @@ class RunConfig:
             "seed": self.seed,
             "task_settings": dict(self.task_settings),
             "policy_settings": dict(self.policy_settings),
+            "protocol": self.protocol,
         }
 
     @staticmethod
     def from_dict(data: Mapping[str, Any], source: str = "run config") -> RunConfig:
-        expected = {"task", "policy", "seed", "task_settings", "policy_settings"}
+        expected = {"task", "policy", "seed", "task_settings", "policy_settings", "protocol"}
+        data = {"protocol": 1, **data}  # configs written before the field are version 1
         missing, unknown = sorted(expected - set(data)), sorted(set(data) - expected)
         if missing:
             raise ConfigError(source, missing[0], "missing")
@@ -357,39 +370,26 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
         stored = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as e:
         raise RunDirectoryError(f"{path}: cannot read the stored run config: {e}") from None
-    diffs = _differing_fields(stored, config.to_dict())
+    if isinstance(stored, dict):
+        stored = {"protocol": 1, **stored}
+    diffs = differing_fields(stored, config.to_dict())
+    if diffs and diffs[0] == "protocol":
+        raise RunConfigMismatch(
+            str(path),
+            "protocol",
+            f"the run was made under episode rules version {lookup_dotted(stored, 'protocol')!r} and this "
+            f"code runs version {config.protocol}; results of different rules do not mix, use "
+            "another --out directory",
+        )
     if diffs:
         first = diffs[0]
         also = f" (also differs: {', '.join(diffs[1:])})" if len(diffs) > 1 else ""
         raise RunConfigMismatch(
             str(path),
             first,
-            f"stored {_lookup(stored, first)!r}, requested {_lookup(config.to_dict(), first)!r}; "
+            f"stored {lookup_dotted(stored, first)!r}, requested {lookup_dotted(config.to_dict(), first)!r}; "
             f"a run resumes only with the same config, use another --out directory{also}",
         )
-
-
-def _differing_fields(a: Any, b: Any, prefix: str = "") -> list[str]:
-    """Sorted dotted names where two JSON values differ."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        out: list[str] = []
-        for key in sorted(set(a) | set(b)):
-            name = f"{prefix}.{key}" if prefix else str(key)
-            if key not in a or key not in b:
-                out.append(name)
-            else:
-                out.extend(_differing_fields(a[key], b[key], name))
-        return out
-    same = a == b and type(a) is type(b)
-    return [] if same else [prefix or "<root>"]
-
-
-def _lookup(data: Any, dotted: str) -> Any:
-    for key in dotted.split("."):
-        if not isinstance(data, dict) or key not in data:
-            return "<absent>"
-        data = data[key]
-    return data
 
 
 def _append_line(f: IO[bytes], line: str) -> None:
