@@ -113,10 +113,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from hggd_sim.grasp.antipodal import AntipodalConfig
     from hggd_sim.labels.dataset import TEST_OBJECTS, DatasetSpec, generate_dataset
+    from hggd_sim.labels.scene_labels import SceneLabelConfig
 
     objects = args.objects or (TEST_OBJECTS if args.split == "test" else "ycb-train,procedural")
-    spec = DatasetSpec(objects, args.scenes, args.views, args.seed, args.split)
+    sampling = replace(
+        AntipodalConfig(), n_surface_points=args.label_points, n_approach=args.label_approaches
+    )
+    labels = SceneLabelConfig(sampling)
+    spec = DatasetSpec(objects, args.scenes, args.views, args.seed, args.split, labels=labels)
     report = generate_dataset(spec, Path(args.out), workers=args.workers, progress=not args.quiet)
     failed = f", {report.failed} could not be built (listed in the card)" if report.failed else ""
     print(
@@ -250,6 +258,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--split", choices=["train", "test"], default="train", help="train (with val) or test")
+    p.add_argument(
+        "--label-points", type=int, default=1000, help="surface points sampled per object for its labels"
+    )
+    p.add_argument(
+        "--label-approaches", type=int, default=12, help="approach directions per contact pair for the labels"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_dataset)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -26,6 +27,26 @@ def test_train_split_refuses_test_objects():
         ds.DatasetSpec(objects="ycb-train", split="test").validate()
     ds.DatasetSpec(objects="ycb-train,procedural").validate()
     ds.DatasetSpec(objects="ycb-test", split="test").validate()
+
+
+def test_dataset_cli_sets_the_label_density(tmp_path, monkeypatch):
+    from hggd_sim.cli import main
+
+    seen = []
+
+    def fake(spec, out, workers, progress):
+        spec.validate()
+        seen.append(spec.labels.sampling)
+        return ds.DatasetReport(0, 0, 0.0, 0)
+
+    monkeypatch.setattr(ds, "generate_dataset", fake)
+    args = ["dataset", "--out", str(tmp_path / "d"), "--label-points", "4000", "--label-approaches", "24"]
+    assert main(args) == 0
+    assert (seen[0].n_surface_points, seen[0].n_approach) == (4000, 24)
+    assert seen[0].friction_mu == AntipodalConfig().friction_mu  # the rest keeps its defaults
+    bad = SceneLabelConfig(sampling=AntipodalConfig(n_approach=0))
+    with pytest.raises(ConfigError, match="labels.sampling.n_approach"):
+        ds.DatasetSpec(labels=bad).validate()
 
 
 def test_splits_every_tenth_scene_is_val():
@@ -83,6 +104,14 @@ def test_dataset_files_resume_and_eval_offline(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(ds, "generate_scene", lambda s, k, o: calls.append(k) or real(s, k, o))
     report = ds.generate_dataset(spec, out, progress=False)
     assert calls == [1] and (report.generated, report.skipped) == (1, 1)
+    # Another spec is refused before anything is written; the stored scenes stay as they were.
+    with pytest.raises(ConfigError, match="dataset.json.*'seed'.*stored 3, requested 4"):
+        ds.generate_dataset(replace(spec, seed=4), out, progress=False)
+    denser = SceneLabelConfig(sampling=AntipodalConfig(n_surface_points=61, n_approach=4))
+    denser = replace(spec, labels=denser)
+    with pytest.raises(ConfigError, match="labels.sampling.n_surface_points.*stored 60, requested 61"):
+        ds.generate_dataset(denser, out, progress=False)
+    assert calls == [1]
 
     from hggd_sim.cli import main
 

@@ -78,6 +78,10 @@ class DatasetSpec:
 
         if self.scenes < 1 or self.views < 1:
             raise ConfigError("", "scenes" if self.scenes < 1 else "views", "must be at least 1")
+        for name in ("n_surface_points", "n_approach"):
+            value = getattr(self.labels.sampling, name)
+            if value < 1:
+                raise ConfigError("", f"labels.sampling.{name}", f"must be at least 1, got {value}")
         if self.val_every < 2:
             raise ConfigError("", "val_every", f"must be at least 2, got {self.val_every}")
         if self.split not in ("train", "test"):
@@ -205,6 +209,7 @@ def generate_dataset(spec: DatasetSpec, out: Path, workers: int = 1, progress: b
 
     spec.validate()
     out = Path(out)
+    _check_same_spec(out / "dataset.json", spec)
     (out / "scenes").mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     todo = [k for k in range(spec.scenes) if not is_done(out / "scenes" / scene_id(k))]
@@ -227,6 +232,28 @@ def generate_dataset(spec: DatasetSpec, out: Path, workers: int = 1, progress: b
     card = dataset_card(spec, out, elapsed)
     write_json(out / "dataset.json", card)
     return DatasetReport(len(todo), spec.scenes - len(todo), elapsed, len(card["failed_scenes"]))
+
+
+def _check_same_spec(card_path: Path, spec: DatasetSpec) -> None:
+    """Refuse to resume a dataset whose card holds another spec (more scenes is fine:
+    scene k's seed depends only on the dataset seed and k)."""
+    from hggd_sim.config import differing_fields, lookup_dotted
+
+    if not card_path.exists():
+        return
+    try:
+        stored = json.loads(card_path.read_text())["spec"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ConfigError(str(card_path), "spec", f"cannot read the stored spec: {e}") from None
+    wanted = json.loads(json.dumps(spec.to_json()))
+    diffs = [name for name in differing_fields(stored, wanted) if name != "scenes"]
+    if diffs:
+        raise ConfigError(
+            str(card_path),
+            diffs[0],
+            f"stored {lookup_dotted(stored, diffs[0])!r}, requested {lookup_dotted(wanted, diffs[0])!r}; "
+            "a dataset resumes only with the same spec (except --scenes): use another --out folder",
+        )
 
 
 def dataset_card(spec: DatasetSpec, out: Path, elapsed_s: float) -> dict:
