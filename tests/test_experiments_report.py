@@ -100,6 +100,10 @@ def test_report_tables_and_plots(tmp_path):
     assert "| tiny | random | 3 | 1 | 0 | 0 | 1 | 1 | 0 |" in text
     assert "No offline-evaluation results" in text
     assert "Episode rules: version 2." in text and "different episode rules" not in text
+    # Failures by object: the unfinished episode's row and the no-grasp row are not attempts on it.
+    assert run.object_failures == (("cup", 2, 5),)
+    assert "| tiny | random | 2 | `cup` 2/5 (100 %) |" in text
+    assert "| tiny | oracle (privileged) | 1 | `cup` 1/4 (100 %) |" in text
     for name in ("success_rate.png", "outcomes.png"):
         data = (root / name).read_bytes()
         assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
@@ -115,6 +119,20 @@ def test_report_warns_when_cells_ran_under_different_episode_rules(tmp_path):
     config.write_text(json.dumps(old))
     text = write_report(root).read_text()
     assert "Episode rules: version 1, 2." in text and "different episode rules" in text
+
+
+def test_object_failures_most_first():
+    from hggd_sim.experiments.report import _object_failures
+
+    def row(attempt, outcome, name):
+        grasp = None if outcome == "no_grasp" else GRASP
+        index = None if name is None else 0
+        return AttemptRecord(0, 1, attempt, grasp, outcome, index, name, (), 0.1, None, None)
+
+    rows = [row(0, "slipped", "mug"), row(1, "success", "mug"), row(2, "empty", "can")]
+    rows += [row(3, "empty", "can"), row(4, "success", "box"), row(5, "unreachable", "mug")]
+    rows += [row(6, "no_grasp", None)]
+    assert _object_failures(rows) == (("can", 2, 2), ("mug", 2, 3))
 
 
 def _offline(policy, privileged, curve):

@@ -36,6 +36,8 @@ from hggd_sim.protocol.store import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, R
 REPORT_FILE = "report.md"
 SUCCESS_PNG = "success_rate.png"
 OUTCOMES_PNG = "outcomes.png"
+#: Objects listed per cell in the report's failures-by-object table.
+TOP_FAILING_OBJECTS = 3
 
 
 @dataclass(frozen=True)
@@ -47,12 +49,15 @@ class RunResult:
         config: its ``config.json``.
         summary: metrics recomputed from its finished episodes.
         privileged: whether its detector sees the true scene (None if the class cannot be imported).
+        object_failures: (object, failed, executed) per object with a failed attempt, most
+            failures first: executed attempts are those other than no_grasp and sim_error.
     """
 
     path: Path
     config: RunConfig
     summary: Summary
     privileged: bool | None
+    object_failures: tuple[tuple[str, int, int], ...] = ()
 
     @property
     def label(self) -> str:
@@ -76,7 +81,20 @@ def load_run(path: Path) -> RunResult:
     attempts = [AttemptRecord.from_json(line) for line in _lines(path / ATTEMPTS_FILE)]
     attempts = [a for a in attempts if a.episode in finished]
     summary = summarize(attempts, episodes, task=config.task, policy=config.policy, seed=config.seed)
-    return RunResult(path, config, summary, _is_privileged(config))
+    return RunResult(path, config, summary, _is_privileged(config), _object_failures(attempts))
+
+
+def _object_failures(attempts: list[AttemptRecord]) -> tuple[tuple[str, int, int], ...]:
+    executed: dict[str, int] = {}
+    failed: dict[str, int] = {}
+    for a in attempts:
+        if a.object_name is None or a.outcome in (Outcome.NO_GRASP, Outcome.SIM_ERROR):
+            continue
+        executed[a.object_name] = executed.get(a.object_name, 0) + 1
+        if a.outcome != Outcome.SUCCESS:
+            failed[a.object_name] = failed.get(a.object_name, 0) + 1
+    rows = [(name, n, executed[name]) for name, n in failed.items()]
+    return tuple(sorted(rows, key=lambda row: (-row[1], row[0])))
 
 
 def write_report(root: Path, out: Path | None = None) -> Path:
@@ -142,6 +160,23 @@ def render_markdown(
     for r in runs:
         counts = " | ".join(str(r.summary.outcomes.get(o, 0)) for o in outcomes)
         lines.append(f"| {r.config.task} | {r.label} | {counts} |")
+    lines += [
+        "",
+        "## Failed attempts by object",
+        "",
+        f"The {TOP_FAILING_OBJECTS} objects with the most failed attempts in each cell: failed / executed "
+        "attempts on that object, and that object's share of the cell's failures.",
+        "",
+        "| task | policy | failed attempts | objects |",
+        "|---|---|---|---|",
+    ]
+    for r in runs:
+        total = sum(n for _, n, _ in r.object_failures)
+        top = ", ".join(
+            f"`{name}` {n}/{executed} ({100 * n / total:.0f} %)"
+            for name, n, executed in r.object_failures[:TOP_FAILING_OBJECTS]
+        )
+        lines.append(f"| {r.config.task} | {r.label} | {total} | {top or '-'} |")
     lines += ["", f"![success rate]({SUCCESS_PNG})", "", f"![outcomes]({OUTCOMES_PNG})", ""]
     lines += offline_markdown(offline, root, plotted)
     lines += ["Run directories: " + ", ".join(f"`{r.path.relative_to(root)}`" for r in runs), ""]
