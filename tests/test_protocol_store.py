@@ -260,6 +260,10 @@ def test_a_run_made_under_older_episode_rules_is_not_resumed(tmp_path):
     with pytest.raises(RunConfigMismatch, match="rules version 1 .* version 2") as err:
         RunStore.open(out, CONFIG)
     assert err.value.field == "protocol"
+    other = RunConfig("pile", "antipodal", 0, CONFIG.task_settings, {"top_k": 5})  # sorts before it
+    with pytest.raises(RunConfigMismatch, match="rules version 1") as err:
+        RunStore.open(out, other)
+    assert err.value.field == "protocol"
     RunStore.open(out, RunConfig(**{**CONFIG.to_dict(), "protocol": 1})).close()  # same rules: resumes
     with pytest.raises(ConfigError, match="protocol"):
         RunConfig("pile", "antipodal", 0, protocol=0)

@@ -373,7 +373,7 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
     if isinstance(stored, dict):
         stored = {"protocol": 1, **stored}
     diffs = differing_fields(stored, config.to_dict())
-    if diffs and diffs[0] == "protocol":
+    if "protocol" in diffs:  # named first: other differences matter only under the same rules
         raise RunConfigMismatch(
             str(path),
             "protocol",
