@@ -45,6 +45,8 @@ _R = TypeVar("_R", AttemptRecord, EpisodeRecord)
 #: during an attempt (runs without the field). 2: objects that leave the table while the arm
 #: returns home are knocked off by that attempt too.
 PROTOCOL_VERSION = 2
+#: The version of a config.json written before the field existed.
+UNVERSIONED_PROTOCOL = 1
 
 
 def episode_seed(run_seed: int, index: int) -> int:
@@ -130,7 +132,7 @@ class RunConfig:
     @staticmethod
     def from_dict(data: Mapping[str, Any], source: str = "run config") -> RunConfig:
         expected = {"task", "policy", "seed", "task_settings", "policy_settings", "protocol"}
-        data = {"protocol": 1, **data}  # configs written before the field are version 1
+        data = {"protocol": UNVERSIONED_PROTOCOL, **data}
         missing, unknown = sorted(expected - set(data)), sorted(set(data) - expected)
         if missing:
             raise ConfigError(source, missing[0], "missing")
@@ -371,7 +373,7 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
     except (OSError, json.JSONDecodeError) as e:
         raise RunDirectoryError(f"{path}: cannot read the stored run config: {e}") from None
     if isinstance(stored, dict):
-        stored = {"protocol": 1, **stored}
+        stored = {"protocol": UNVERSIONED_PROTOCOL, **stored}
     diffs = differing_fields(stored, config.to_dict())
     if "protocol" in diffs:  # named first: other differences matter only under the same rules
         raise RunConfigMismatch(
