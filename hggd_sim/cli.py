@@ -162,6 +162,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         ghm_from=args.ghm_from or "",
         init_from=args.init_from or "",
         shift_epochs=args.shift_epochs,
+        centre_pool=args.centre_pool,
     )
     from hggd_sim.detectors.hggd.config import ModelConfig
 
@@ -309,6 +310,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--shift-epochs", type=int, default=1, help="anchor shifting runs in this many first epochs"
+    )
+    p.add_argument(
+        "--centre-pool",
+        type=int,
+        default=0,
+        help="draw NMG's 6 predicted training centres per view at random from the best N (0: the best 6)",
     )
     p.set_defaults(func=cmd_train)
 

@@ -283,3 +283,35 @@ def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
     for T, s in zip(grasps.T_world_grasp, grasps.score):
         match = np.abs(candidates - T).reshape(len(candidates), -1).max(axis=1) < 1e-6
         assert match.any() and np.isclose(found.score[match], s).any()
+
+
+def test_nmg_training_centres_are_the_best_or_drawn_from_a_pool(monkeypatch):
+    from types import SimpleNamespace
+
+    from hggd_sim.detectors.hggd.regions import Centres
+
+    asked = []
+
+    def fake_centres(heat_logits, heads, depth_m, k, mc, infer, rng):
+        asked.append(k)
+        heat = np.linspace(1.0, 0.1, k)  # best first, as ghm_centres returns them
+        return Centres(*(np.arange(k, dtype=float) for _ in range(5)), heat)
+
+    monkeypatch.setattr(tr, "ghm_centres", fake_centres)
+    view = SimpleNamespace(depth_m=None)
+    best = tr._predicted_centres(None, None, view, tr.TrainConfig(k_center_train=6), MC, None, None)
+    assert asked[-1] == 6 and best.u.tolist() == [0, 1, 2, 3, 4, 5]
+    pooled = tr.TrainConfig(k_center_train=6, centre_pool=48)
+    rngs = [np.random.default_rng(s) for s in range(5)]
+    draws = [tr._predicted_centres(None, None, view, pooled, MC, None, rng) for rng in rngs]
+    assert asked[-1] == 48
+    for d in draws:
+        assert len(d) == 6 and len(set(d.u)) == 6 and d.u.max() < 48
+        assert np.all(np.diff(d.heat) < 0)  # still best first
+    # Over a few draws, centres beyond the best 6 are taken (each draw has 6 of 48).
+    assert max(d.u.max() for d in draws) > 20
+    first = tr._predicted_centres(None, None, view, pooled, MC, None, np.random.default_rng(0))
+    assert first.u.tolist() == draws[0].u.tolist()
+    with pytest.raises(ConfigError) as err:
+        tr.TrainConfig(centre_pool=-1).validate()
+    assert err.value.field == "centre_pool"

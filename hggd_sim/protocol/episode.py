@@ -118,7 +118,7 @@ def run_episode(
     if recording is not None:
         from hggd_sim.viz.recording import EpisodeRecorder
 
-        recorder = EpisodeRecorder(recording, app_id=f"hggd_sim/{task.name}/{setup.policy}")
+        recorder = EpisodeRecorder(recording, app_id=f"hggd_sim-{task.name}-{setup.policy}")
         logger = _PoseLogger(recorder, scene)
         mujoco.set_mjcb_control(logger)
     num_objects = int(scene.active.sum())

@@ -1,12 +1,21 @@
 """``hggd-sim train``: joint end-to-end training of GHM + NMG on a ``hggd-sim dataset``.
 
 One step takes a batch of views: the GHM's losses on the heatmap and grid targets; then,
-per view, NMG regions around (a) the ``k_center_train`` best centres the GHM predicts (as
-the authors train) and (b) ``gt_centres`` centres taken at random label centres with the
-labels' own 2-D attributes, so that NMG gets useful regions before the heatmap is good
-(the authors' GPU run could afford 15 epochs of poor early centres; a CPU run cannot).
+per view, NMG regions around (a) ``k_center_train`` centres the GHM predicts, the best ones
+or drawn at random from the best ``centre_pool`` (see below), and (b) ``gt_centres``
+centres taken at random label centres with the labels' own 2-D attributes, so that NMG gets
+useful regions before the heatmap is good (the authors' GPU run could afford 15 epochs of
+poor early centres; a CPU run cannot).
 Region targets are computed with the current anchors; matched label angles feed anchor
 shifting during the first ``shift_epochs`` epochs.
+
+Inference takes the 48 best cells and ranks every region's grasps by NMG's anchor
+probability alone, so NMG must score regions around low-heat cells (the 41st of 48, on an
+object's edge) as well as the best ones. The authors train on 128 predicted centres per
+view; a CPU step affords 6. Taken as the 6 best, NMG never sees the low-heat regions it
+meets at inference, and it gives some of them its highest scores (a chord across the
+novel large cup's base, from a centre on its edge). ``centre_pool = 48`` draws the 6 at
+random from the 48 best instead: the same cost, the inference distribution.
 
 With ``ghm_from`` (``--ghm-from``) the GHM is copied from a checkpoint and frozen, and only
 NMG trains: the NMG ablations are trained that way, on one shared heatmap. With ``init_from``
@@ -94,6 +103,8 @@ class TrainConfig:
         clip_value: gradients are clipped to +- this.
         checkpoint_every: steps between ``last.pt`` writes.
         k_center_train: predicted centres per view for NMG (the authors: 128).
+        centre_pool: if positive, those centres are drawn at random from the best
+            ``centre_pool`` predicted ones (inference takes 48); 0 takes the best.
         gt_centres: label centres per view for NMG (see the module docstring).
         shift_epochs: anchor shifting runs during this many first epochs.
         bf16: bfloat16 autocast for the forward passes on the CPU.
@@ -115,6 +126,7 @@ class TrainConfig:
     clip_value: float = 1.0
     checkpoint_every: int = 100
     k_center_train: int = 6
+    centre_pool: int = 0
     gt_centres: int = 6
     shift_epochs: int = 1
     bf16: bool = True
@@ -131,6 +143,8 @@ class TrainConfig:
             raise ConfigError("", "lr", "must be positive")
         if self.k_center_train < 0 or self.gt_centres < 0:
             raise ConfigError("", "k_center_train/gt_centres", "must be >= 0")
+        if self.centre_pool < 0:
+            raise ConfigError("", "centre_pool", f"must be >= 0, got {self.centre_pool}")
         if self.shift_epochs < 0:
             raise ConfigError("", "shift_epochs", "must be >= 0")
         if self.ghm_from and self.init_from:
@@ -199,11 +213,7 @@ def training_step(
     matched = []
     for b, view in enumerate(views):
         heat_logits, heads = ghm_numpy({k: v.detach() for k, v in out.items()}, b)
-        centres = (
-            ghm_centres(heat_logits, heads, view.depth_m, config.k_center_train, mc, infer, rng)
-            if config.k_center_train
-            else Centres.empty()
-        )
+        centres = _predicted_centres(heat_logits, heads, view, config, mc, infer, rng)
         centres = Centres.concatenate([centres, _label_centres(view, config.gt_centres, mc, rng)])
         centres = centres[view.depth_m[centres.v.astype(int), centres.u.astype(int)] > 0]
         if len(centres) == 0:
@@ -249,6 +259,29 @@ def training_step(
     result.losses = {k: float(v.detach()) for k, v in parts.items()}
     result.losses["total"] = float(total.detach())
     return total, result
+
+
+def _predicted_centres(
+    heat_logits: np.ndarray,
+    heads: tuple[np.ndarray, ...],
+    view: TrainView,
+    config: TrainConfig,
+    mc: ModelConfig,
+    infer: InferenceConfig,
+    rng: np.random.Generator,
+) -> Centres:
+    """NMG's ``k_center_train`` predicted centres of one view: the best, or drawn at random
+    (without replacement) from the best ``centre_pool``."""
+    if not config.k_center_train:
+        return Centres.empty()
+    pool = max(config.centre_pool, config.k_center_train)
+    centres = ghm_centres(heat_logits, heads, view.depth_m, pool, mc, infer, rng)
+    if len(centres) > config.k_center_train:
+        if config.centre_pool:
+            centres = centres[np.sort(rng.choice(len(centres), config.k_center_train, replace=False))]
+        else:
+            centres = centres[: config.k_center_train]
+    return centres
 
 
 def _source_model(model: HGGD, source: Path, what: str, switches: tuple[str, ...] = ()) -> HGGD:
