@@ -276,11 +276,8 @@ def _predicted_centres(
         return Centres.empty()
     pool = max(config.centre_pool, config.k_center_train)
     centres = ghm_centres(heat_logits, heads, view.depth_m, pool, mc, infer, rng)
-    if len(centres) > config.k_center_train:
-        if config.centre_pool:
-            centres = centres[np.sort(rng.choice(len(centres), config.k_center_train, replace=False))]
-        else:
-            centres = centres[: config.k_center_train]
+    if len(centres) > config.k_center_train:  # only from a pool wider than k_center_train
+        centres = centres[np.sort(rng.choice(len(centres), config.k_center_train, replace=False))]
     return centres
 
 
