@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -184,6 +185,25 @@ def test_the_run_record_is_json_and_round_trips(name):
     assert record["name"] == name and record["detector"] == name
     cls = type(make_detector(policy)).Settings
     assert from_table(cls, record["settings"], "config.json") == policy.settings
+
+
+def test_the_run_record_names_the_checkpoint_s_bytes(tmp_path):
+    """A run of a checkpoint policy records the weights' sha256, so that a resume notices
+    new weights under the same path; detectors without weights record none."""
+    from hggd_sim.detectors.hggd.detector import DEFAULT_CHECKPOINT
+
+    shipped = policy_settings_dict(load_policy("hggd"))["checkpoint_sha256"]
+    assert shipped == hashlib.sha256(DEFAULT_CHECKPOINT.read_bytes()).hexdigest()
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(DEFAULT_CHECKPOINT.read_bytes())
+    policy = with_settings(load_policy("hggd"), checkpoint=str(copy))
+    assert policy_settings_dict(policy)["checkpoint_sha256"] == shipped
+    copy.write_bytes(DEFAULT_CHECKPOINT.read_bytes()[:-1] + b"x")  # the same path, other weights
+    assert policy_settings_dict(policy)["checkpoint_sha256"] != shipped
+    with pytest.raises(ConfigError, match="cannot read") as info:
+        policy_settings_dict(with_settings(policy, checkpoint=str(tmp_path / "missing.pt")))
+    assert info.value.field == "settings.checkpoint"
+    assert "checkpoint_sha256" not in policy_settings_dict(load_policy("antipodal"))
 
 
 def test_with_settings_and_a_policy_built_in_code():

@@ -8,6 +8,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from hggd_sim.grasp import collision
 from hggd_sim.grasp.collision import (
     FingerBoxSpec,
     gripper_hull_collisions,
@@ -73,7 +74,7 @@ def test_point_cloud_regions_each_cause_a_collision():
         assert res.points_between[0] == (1 if name == "between" else 0), name
 
 
-def test_point_cloud_batch_matches_single_grasps_and_2f85_spec():
+def test_point_cloud_batch_matches_single_grasps_and_2f85_spec(monkeypatch):
     rng = np.random.default_rng(1)
     R = Rotation.random(50, random_state=rng).as_matrix()
     T = make_T(R, rng.uniform(-0.05, 0.05, (50, 3)))
@@ -86,6 +87,11 @@ def test_point_cloud_batch_matches_single_grasps_and_2f85_spec():
             assert one.collision_free[0] == batch.collision_free[i]
             assert one.points_between[0] == batch.points_between[i]
         assert 0 < batch.collision_free.sum() < 50
+    # A large cloud gets smaller batches (at most PAIRS_PER_BATCH pairs): the same answers.
+    monkeypatch.setattr(collision, "PAIRS_PER_BATCH", 2 * len(points))
+    capped = point_cloud_collisions(T, widths, points, FingerBoxSpec.for_2f85())
+    np.testing.assert_array_equal(capped.collision_free, batch.collision_free)
+    np.testing.assert_array_equal(capped.points_between, batch.points_between)
     empty = point_cloud_collisions(np.zeros((0, 4, 4)), 0.05, points)
     assert empty.collision_free.shape == (0,)
 

@@ -124,7 +124,8 @@ def test_fused_nmg_matches_nmg_in_eval_mode():
 
 
 def test_fusion_max_pools_the_nearest_grid_features():
-    """HGGD.local hands NMG, per point, the max over its fusion cells of that region's image."""
+    """HGGD.local hands NMG, per point, the max over its fusion cells of that region's image
+    (cells numbered across the batch, one row of cells per distinct point)."""
     model = HGGD(MC)
     seen = {}
 
@@ -138,7 +139,13 @@ def test_fusion_max_pools_the_nearest_grid_features():
     features = torch.randn(2, 32, 45, 80, generator=g)
     image = torch.tensor([1, 0, 1])
     fusion = torch.randint(0, 45 * 80, (3, 16, 8), generator=g)
-    model.local(features, image, torch.zeros(3, 16, 3), fusion, torch.zeros(3, 3))
+    # Regions 0 and 2 (image 1) share their first 5 points: those are one distinct point each.
+    fusion[2, :5] = fusion[0, :5]
+    point = torch.arange(48).view(3, 16)
+    point[2, :5] = point[0, :5]
+    cells = torch.zeros(48, 8, dtype=torch.long)
+    cells[point.reshape(-1)] = (fusion + image[:, None, None] * 45 * 80).reshape(-1, 8)
+    model.local(features, torch.zeros(3, 16, 3), cells, point, torch.zeros(3, 3))
     flat = features.flatten(2).numpy()
     expected = np.stack([flat[b][:, fusion[i].numpy()].max(axis=2).T for i, b in enumerate(image.tolist())])
     assert seen["semantic"].shape == (3, 16, 32)
@@ -221,7 +228,9 @@ def test_lift_and_gather_regions_on_a_plane():
     regions = gather_regions(cloud, c, R0, width, MC, rng)
     np.testing.assert_array_equal(regions.keep, [True, False])
     assert regions.points.shape == (1, MC.group_points, 3)
-    assert regions.fusion_index.shape == (1, MC.group_points, MC.fusion_neighbours)
+    assert regions.fusion_point.shape == (1, MC.group_points)
+    assert regions.fusion_cells.shape == (MC.group_points, MC.fusion_neighbours)  # no repeats
+    fusion_index = regions.fusion_cells[regions.fusion_point]  # (1, N_g, k)
     local = regions.points[0].astype(np.float64)
     assert np.linalg.norm(local, axis=1).max() <= width[0] + 1e-6
     # The plane lies 1 cm in front of the centre along the approach (the ray at the image centre).
@@ -234,8 +243,35 @@ def test_lift_and_gather_regions_on_a_plane():
     world = local @ R0[0].T + c[0]
     d_all = np.linalg.norm(world[:50, None, :] - cloud.grid_points[None], axis=2)
     assert np.array_equal(cloud.grid_index, np.arange(45 * 80))  # every cell has depth
-    got = np.sort(np.take_along_axis(d_all, regions.fusion_index[0, :50], axis=1), axis=1)
+    got = np.sort(np.take_along_axis(d_all, fusion_index[0, :50], axis=1), axis=1)
     np.testing.assert_allclose(got, np.sort(d_all, axis=1)[:, : MC.fusion_neighbours], atol=1e-6)
+
+
+def test_overlapping_regions_store_each_point_s_fusion_cells_once():
+    depth, K = _plane(0.5)
+    cloud = scene_cloud(depth, K, MC, np.random.default_rng(0))
+    centres = Centres(
+        np.array([320.0, 330.0]),
+        np.array([180.0, 182.0]),
+        np.array([0.3, 0.3]),
+        np.zeros(2),
+        np.array([90.0, 90.0]),
+        np.array([0.9, 0.8]),
+    )
+    c, R0, width = lift_centres(centres, depth, K)
+    regions = gather_regions(cloud, c, R0, width, MC, np.random.default_rng(1))
+    assert regions.keep.all()
+    world = np.einsum("rij,rnj->rni", R0, regions.points.astype(np.float64)) + c[:, None]
+    # Two region points share a row exactly when they are the same cloud point.
+    _, point = np.unique(world.reshape(-1, 3).round(6), axis=0, return_inverse=True)
+    assert len(regions.fusion_cells) == point.max() + 1 < 2 * MC.group_points
+    row = regions.fusion_point.reshape(-1)
+    np.testing.assert_array_equal(row[:, None] == row[None, :], point[:, None] == point[None, :])
+    # And each row holds that point's nearest grid cells.
+    d_all = np.linalg.norm(world[1, :40, None, :] - cloud.grid_points[None], axis=2)
+    got = np.take_along_axis(d_all, regions.fusion_cells[regions.fusion_point[1, :40]], axis=1)
+    nearest = np.sort(d_all, axis=1)[:, : MC.fusion_neighbours]
+    np.testing.assert_allclose(np.sort(got, axis=1), nearest, atol=1e-6)
 
 
 def test_decode_local_geometry():

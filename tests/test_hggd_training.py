@@ -285,6 +285,27 @@ def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
         assert match.any() and np.isclose(found.score[match], s).any()
 
 
+def test_detection_runs_numpy_s_blas_on_one_thread(view_dir, tmp_path, monkeypatch):
+    """Spinning OpenBLAS threads would take the cores from torch: detect limits them to one,
+    and gives the process its threads back after."""
+    from threadpoolctl import threadpool_info
+
+    from hggd_sim.detectors.hggd.detector import Heatmap4DofDetector, HggdDetector, HggdSettings
+
+    def blas_threads() -> list[int]:
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = blas_threads()
+    assert before, "numpy's BLAS is not visible to threadpoolctl"
+    path = save_checkpoint(tmp_path / "random.pt", HGGD(MC).eval())
+    seen = []
+    for cls in (HggdDetector, Heatmap4DofDetector):
+        monkeypatch.setattr(cls, "_detect", lambda self, obs, rng: seen.append(blas_threads()))
+        cls(HggdSettings(checkpoint=str(path))).detect(read_observation(view_dir), np.random.default_rng(0))
+        assert blas_threads() == before
+    assert seen == [[1] * len(before)] * 2
+
+
 def test_nmg_training_centres_are_the_best_or_drawn_from_a_pool(monkeypatch):
     from types import SimpleNamespace
 

@@ -250,6 +250,25 @@ def test_mismatch_message_shows_both_values(tmp_path):
         RunStore.open(out, other)
 
 
+def test_a_run_with_other_weights_is_not_resumed_unless_made_before_the_field(tmp_path):
+    out = tmp_path / "run"
+    ours = RunConfig("pile", "hggd", 0, CONFIG.task_settings, {"settings": {}, "checkpoint_sha256": "ab"})
+    RunStore.open(out, ours).close()
+    policy = {"settings": {}, "checkpoint_sha256": "cd"}
+    retrained = RunConfig("pile", "hggd", 0, CONFIG.task_settings, policy)
+    with pytest.raises(RunConfigMismatch, match="stored 'ab', requested 'cd'") as err:
+        RunStore.open(out, retrained)
+    assert err.value.field == "policy_settings.checkpoint_sha256"
+    stored = json.loads((out / "config.json").read_text())
+    del stored["policy_settings"]["checkpoint_sha256"]  # as written before the field existed
+    (out / "config.json").write_text(json.dumps(stored))
+    RunStore.open(out, retrained).close()  # resumes as it did then
+    other = RunConfig("pile", "hggd", 0, CONFIG.task_settings, {**policy, "settings": {"k": 1}})
+    with pytest.raises(RunConfigMismatch) as err:  # the other fields are still compared
+        RunStore.open(out, other)
+    assert err.value.field == "policy_settings.settings.k"
+
+
 def test_a_run_made_under_older_episode_rules_is_not_resumed(tmp_path):
     out = tmp_path / "run"
     RunStore.open(out, CONFIG).close()

@@ -109,7 +109,7 @@ class AntipodalDetector:
             T, width, quality = T[clear], width[clear], quality[clear]
         with timer.stage("collision"):
             spec = FingerBoxSpec.for_2f85()
-            hits = point_cloud_collisions(T, width, cloud.points, spec, tree=cloud.tree)
+            hits = point_cloud_collisions(T, width, cloud.points, spec)
             ok = hits.accepted(s.min_points_between)
             ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, cloud.points, cloud.tree) == 0
             T, width, quality = T[ok], width[ok], quality[ok]

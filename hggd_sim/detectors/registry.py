@@ -23,6 +23,7 @@ them as a frozen dataclass in a ``Settings`` class attribute (see that module).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -153,12 +154,35 @@ def with_settings(policy: PolicySpec, **changes: Any) -> PolicySpec:
 
 
 def policy_settings_dict(policy: PolicySpec) -> dict[str, Any]:
-    """The resolved policy as JSON-able values, for a run's ``config.json``."""
+    """The resolved policy as JSON-able values, for a run's ``config.json``.
+
+    A detector that loads weights (its settings have a ``checkpoint_path()`` method, as
+    :class:`~hggd_sim.detectors.hggd.detector.HggdSettings`) also gets
+    ``checkpoint_sha256``, the hash of the file's bytes: its settings name the checkpoint
+    only by path ("" = the shipped one), so without it a run would resume with other weights
+    after the file changed.
+    """
     settings = {} if policy.settings is None else to_table(policy.settings)
-    return {
+    out = {
         "name": policy.name,
         "detector": policy.detector,
         "detector_class": DETECTORS.get(policy.detector, policy.detector),
         "description": policy.description,
         "settings": settings,
     }
+    checkpoint_path = getattr(policy.settings, "checkpoint_path", None)
+    if callable(checkpoint_path):
+        out["checkpoint_sha256"] = file_sha256(Path(checkpoint_path()), policy.source or policy.name)
+    return out
+
+
+def file_sha256(path: Path, source: str = "<policy>") -> str:
+    """The hex sha256 of a file's bytes; a missing file is a :class:`ConfigError` of ``source``."""
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                digest.update(chunk)
+    except OSError as e:
+        raise ConfigError(source, "settings.checkpoint", f"cannot read {path}: {e.strerror or e}") from None
+    return digest.hexdigest()

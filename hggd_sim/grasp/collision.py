@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from hggd_sim.grasp.gripper import PAD_SIZE_M, GripperBoxes, fingertip_x_m, gripper_boxes
 from hggd_sim.grasp.hulls import HullSet, boxes_hit_hull
@@ -74,15 +73,25 @@ class PointCloudCollision(NamedTuple):
         return self.collision_free & (self.points_between >= min_points_between)
 
 
+#: Grasp-point pairs per batch of :func:`point_cloud_collisions` (bounds its memory: 16 MiB
+#: per float64 array).
+PAIRS_PER_BATCH = 1 << 21
+
+
 def point_cloud_collisions(
     T_world_grasp: np.ndarray,
     width_m: np.ndarray | float,
     points: np.ndarray,
     spec: FingerBoxSpec = FingerBoxSpec(),
-    grasps_per_batch: int = 256,
-    tree: cKDTree | None = None,
+    grasps_per_batch: int = 512,
 ) -> PointCloudCollision:
     """HGGD-style check of N grasps against M observed points.
+
+    Every point is tested against every grasp: first the slab |z| <= height/2 of each grasp,
+    one product for a whole batch of grasps, which leaves a small part of the pairs; then the
+    boxes, on those pairs only. The cost grows with N x M. On HGGD's voxelised clouds (5 mm
+    voxels leave 1,000-1,500 points, with about 300 grasps) it is 2-3x faster than the
+    KD-tree ball query per grasp it replaced, whose Python lists of neighbours dominated.
 
     Args:
         T_world_grasp: (N, 4, 4) grasp frames, world (or camera: any frame of ``points``).
@@ -90,8 +99,8 @@ def point_cloud_collisions(
         points: (M, 3) scene points in the same frame, metres (HGGD voxelises them at 1 cm
             first; do that before calling if wanted).
         spec: finger box dimensions.
-        grasps_per_batch: grasps handled per vectorised batch (bounds memory).
-        tree: a KD-tree over ``points`` (built if not given).
+        grasps_per_batch: grasps handled per vectorised batch at most (fewer for large
+            clouds: a batch holds at most :data:`PAIRS_PER_BATCH` grasp-point pairs).
     """
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
     n = len(T)
@@ -104,30 +113,28 @@ def point_cloud_collisions(
     tip = fingertip_x_m(width) if spec.tip_x_m is None else np.full(n, float(spec.tip_x_m))
     x_fingers = tip - spec.finger_length_m
     x_back = x_fingers - spec.corridor_m
-    y_out = 0.5 * width + spec.finger_thickness_m
+    half_w = 0.5 * width
+    y_out = half_w + spec.finger_thickness_m
     half_z = 0.5 * spec.finger_height_m
-    reach = np.sqrt(np.maximum(np.abs(tip), np.abs(x_back)) ** 2 + y_out**2 + half_z**2)
-    tree = cKDTree(points) if tree is None else tree
-    for start in range(0, n, grasps_per_batch):
-        idx = np.arange(start, min(n, start + grasps_per_batch))
-        near = tree.query_ball_point(T[idx, :3, 3], reach[idx], return_sorted=False)
-        counts = np.fromiter((len(a) for a in near), dtype=np.int64, count=len(idx))
-        if counts.sum() == 0:
-            continue
-        g = np.repeat(idx, counts)
-        d = points[np.concatenate([np.asarray(a, dtype=np.int64) for a in near])] - T[g, :3, 3]
-        # The slab |z| <= height/2 first: it drops most candidates cheaply.
-        keep = np.abs(np.einsum("pi,pi->p", d, T[g, :3, 2])) <= half_z
-        g, d = g[keep], d[keep]
-        qx = np.einsum("pi,pi->p", d, T[g, :3, 0])
-        abs_y = np.abs(np.einsum("pi,pi->p", d, T[g, :3, 1]))
+    batch = max(1, min(grasps_per_batch, PAIRS_PER_BATCH // len(points)))
+    for start in range(0, n, batch):
+        s = slice(start, min(n, start + batch))
+        R = T[s, :3, :3]
+        # Grasp-frame coordinate j of point p: p . R[:, j] - t . R[:, j].
+        offset = np.einsum("bi,bij->bj", T[s, :3, 3], R)
+        # einsum, not a BLAS product: OpenBLAS's threads spin after a call and would take the
+        # cores from torch's next GHM pass (measured: GHM 28 -> 110 ms).
+        qz = np.einsum("mi,bi->mb", points, R[:, :, 2]) - offset[:, 2]  # (M, batch)
+        p, g = np.nonzero(np.abs(qz) <= half_z)
+        qx = np.einsum("pi,pi->p", points[p], R[g, :, 0]) - offset[g, 0]
+        abs_y = np.abs(np.einsum("pi,pi->p", points[p], R[g, :, 1]) - offset[g, 1])
+        g += start
         in_x = (qx >= x_fingers[g]) & (qx <= tip[g])
-        finger = in_x & (abs_y > 0.5 * width[g]) & (abs_y <= y_out[g])
-        corridor = (qx >= x_back[g]) & (qx < x_fingers[g]) & (abs_y <= y_out[g])
-        inside = in_x & (abs_y <= 0.5 * width[g])
-        hit = np.bincount(g - start, weights=finger | corridor, minlength=len(idx))
-        free[idx] = hit == 0
-        between[idx] = np.bincount(g - start, weights=inside, minlength=len(idx)).astype(np.int64)
+        across = abs_y <= y_out[g]
+        wide = abs_y > half_w[g]
+        hit = (in_x & wide & across) | ((qx >= x_back[g]) & (qx < x_fingers[g]) & across)
+        free[s] = np.bincount(g[hit] - start, minlength=s.stop - start) == 0
+        between[s] = np.bincount(g[in_x & ~wide] - start, minlength=s.stop - start)
     return PointCloudCollision(free, between)
 
 

@@ -47,6 +47,9 @@ _R = TypeVar("_R", AttemptRecord, EpisodeRecord)
 PROTOCOL_VERSION = 2
 #: The version of a config.json written before the field existed.
 UNVERSIONED_PROTOCOL = 1
+#: Fields added to config.json after runs had been made without them: a stored config that
+#: lacks one is compared without it (its run resumes as it always did).
+LATER_FIELDS = ("policy_settings.checkpoint_sha256",)
 
 
 def episode_seed(run_seed: int, index: int) -> int:
@@ -374,7 +377,11 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
         raise RunDirectoryError(f"{path}: cannot read the stored run config: {e}") from None
     if isinstance(stored, dict):
         stored = {"protocol": UNVERSIONED_PROTOCOL, **stored}
-    diffs = differing_fields(stored, config.to_dict())
+    diffs = [
+        d
+        for d in differing_fields(stored, config.to_dict())
+        if not (d in LATER_FIELDS and lookup_dotted(stored, d) == "<absent>")
+    ]
     if "protocol" in diffs:  # named first: other differences matter only under the same rules
         raise RunConfigMismatch(
             str(path),

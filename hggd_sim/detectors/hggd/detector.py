@@ -168,9 +168,8 @@ class _CheckpointDetector:
                 world = crop_to_workspace(cloud_camera, obs.T_world_camera, s.cloud, s.limits)
             points = voxel_downsample(world, s.cloud.voxel_m)
             tree = cKDTree(points)
-            ok = point_cloud_collisions(T, width, points, FingerBoxSpec.for_2f85(), tree=tree).accepted(
-                s.min_points_between
-            )
+            spec = FingerBoxSpec.for_2f85()
+            ok = point_cloud_collisions(T, width, points, spec).accepted(s.min_points_between)
             if ok.any():
                 ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, tree) == 0
             T, width, score = T[ok], width[ok], score[ok]
@@ -228,6 +227,12 @@ class HggdDetector(_CheckpointDetector):
     name = "hggd"
 
     def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
+        from hggd_sim.detectors.hggd.model import single_thread_blas
+
+        with single_thread_blas():
+            return self._detect(obs, rng)
+
+    def _detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
         from hggd_sim.detectors.hggd.model import predict
 
         timer = StageTimer()
@@ -254,6 +259,12 @@ class Heatmap4DofDetector(_CheckpointDetector):
     name = "heatmap-4dof"
 
     def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
+        from hggd_sim.detectors.hggd.model import single_thread_blas
+
+        with single_thread_blas():
+            return self._detect(obs, rng)
+
+    def _detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
         import torch
 
         from hggd_sim.detectors.hggd.ghm import preprocess

@@ -49,6 +49,27 @@ def flush_denormals() -> Iterator[None]:
         torch.set_flush_denormal(False)
 
 
+_THREADPOOLS = None
+
+
+@contextmanager
+def single_thread_blas() -> Iterator[None]:
+    """NumPy's BLAS (OpenBLAS) on one thread inside the block.
+
+    After a large product OpenBLAS's worker threads spin for a while, waiting for more work.
+    On a 2-core CPU they take the cores from torch's next GHM pass (measured: the
+    ``heatmap-4dof`` GHM took 101 ms per call against 34 ms with one BLAS thread). The NumPy
+    work of a detection is small, so it loses nothing on one thread.
+    """
+    global _THREADPOOLS
+    from threadpoolctl import ThreadpoolController
+
+    if _THREADPOOLS is None:
+        _THREADPOOLS = ThreadpoolController()
+    with _THREADPOOLS.limit(limits=1, user_api="blas"):
+        yield
+
+
 class HGGD(nn.Module):
     """The two stages; ``local`` runs NMG on regions of a batch of images."""
 
@@ -62,9 +83,9 @@ class HGGD(nn.Module):
     def local(
         self,
         features: Tensor,
-        image_index: Tensor,
         points: Tensor,
-        fusion_index: Tensor,
+        fusion_cells: Tensor,
+        fusion_point: Tensor,
         grasp2d: Tensor,
         nmg: Callable | None = None,
     ) -> tuple[Tensor, Tensor]:
@@ -72,18 +93,20 @@ class HGGD(nn.Module):
 
         Args:
             features: (B, C, rows, cols) GHM semantic features.
-            image_index: (R,) int64, the image of each region.
             points: (R, N_g, 3) region points in R0.
-            fusion_index: (R, N_g, k) flat grid-cell indices.
+            fusion_cells: (P, k) int64 grid cells of P distinct points, as indices into the
+                B * rows * cols cells of the batch (``b * rows * cols + row * cols + col``).
+            fusion_point: (R, N_g) int64, the row of ``fusion_cells`` of each region point.
             grasp2d: (R, 3) :func:`grasp2d_features`.
             nmg: the generator to run (default ``self.nmg``; inference passes a
                 :class:`~hggd_sim.detectors.hggd.nmg.FusedNMG`).
         """
         semantic = None
         if self.config.fusion:
-            cells = features.flatten(2).transpose(1, 2)  # (B, G, C), a view
-            # (R, N_g, k, C): each point's k grid cells, then the max over them.
-            semantic = cells[image_index[:, None, None], fusion_index].amax(dim=2)
+            cells = features.flatten(2).transpose(1, 2).reshape(-1, features.shape[1])  # (B * G, C)
+            # Each distinct point's max over its k cells, then handed to every region holding it.
+            pooled = cells[fusion_cells].amax(dim=1)  # (P, C)
+            semantic = pooled[fusion_point]  # (R, N_g, C)
         return (nmg or self.nmg)(points, semantic, grasp2d)
 
 
@@ -174,9 +197,9 @@ def predict(
             return empty, timings
         logits, offsets = model.local(
             out["features"],
-            torch.zeros(len(centres), dtype=torch.long, device=device),
             torch.from_numpy(regions.points).to(device),
-            torch.from_numpy(regions.fusion_index).to(device),
+            torch.from_numpy(regions.fusion_cells).to(device),
+            torch.from_numpy(regions.fusion_point).to(device),
             torch.from_numpy(grasp2d_features(centres, mc)).to(device),
             nmg,
         )

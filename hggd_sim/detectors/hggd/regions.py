@@ -254,15 +254,29 @@ def scene_cloud(
 class Regions:
     """R local regions ready for NMG.
 
+    Regions overlap, so the fusion cells are stored once per distinct cloud point.
+
     Attributes:
         keep: (M,) bool, which of the input centres became regions (R = keep.sum()).
         points: (R, N_g, 3) float32 points in each centre's R0 frame, metres.
-        fusion_index: (R, N_g, k) int64 flat grid-cell indices for semantic fusion.
+        fusion_cells: (P, k) int64 flat grid-cell indices (row * cols + col) of the P
+            distinct cloud points the regions hold, for semantic fusion.
+        fusion_point: (R, N_g) int64, the row of ``fusion_cells`` of each region point.
     """
 
     keep: np.ndarray
     points: np.ndarray
-    fusion_index: np.ndarray
+    fusion_cells: np.ndarray
+    fusion_point: np.ndarray
+
+    @staticmethod
+    def empty(n_centres: int, model: ModelConfig) -> Regions:
+        return Regions(
+            np.zeros(n_centres, dtype=bool),
+            np.zeros((0, model.group_points, 3), np.float32),
+            np.zeros((0, model.fusion_neighbours), np.int64),
+            np.zeros((0, model.group_points), np.int64),
+        )
 
 
 def gather_regions(
@@ -278,7 +292,7 @@ def gather_regions(
     keep = np.zeros(len(centre_m), dtype=bool)
     groups = []
     if len(cloud.points) == 0 or len(cloud.grid_points) < k:
-        return Regions(keep, np.zeros((0, n_g, 3), np.float32), np.zeros((0, n_g, k), np.int64))
+        return Regions.empty(len(centre_m), model)
     neighbours = cloud.tree.query_ball_point(centre_m, r=width_m, workers=1)
     for i, idx in enumerate(neighbours):
         if len(idx) <= model.min_region_points:
@@ -292,12 +306,15 @@ def gather_regions(
         keep[i] = True
         groups.append(idx)
     if not groups:
-        return Regions(keep, np.zeros((0, n_g, 3), np.float32), np.zeros((0, n_g, k), np.int64))
+        return Regions.empty(len(centre_m), model)
     index = np.stack(groups)  # (R, N_g) into the cloud
     pts = cloud.points[index]  # (R, N_g, 3) camera frame
-    # Regions overlap: the grid neighbours are looked up once per distinct cloud point.
     distinct, inverse = np.unique(index, return_inverse=True)
-    _, nearest = cloud.grid_tree.query(cloud.points[distinct], k=k, workers=1)
-    fusion_index = cloud.grid_index[nearest][inverse.reshape(-1)].reshape(len(groups), n_g, k)
+    _, nearest = cloud.grid_tree.query(cloud.points[distinct], k=k, workers=-1)
     local = np.einsum("rji,rnj->rni", R0[keep], pts - centre_m[keep][:, None, :])  # R0^T (p - c)
-    return Regions(keep, local.astype(np.float32), fusion_index.astype(np.int64))
+    return Regions(
+        keep,
+        local.astype(np.float32),
+        cloud.grid_index[nearest].astype(np.int64),
+        inverse.reshape(index.shape).astype(np.int64),
+    )

@@ -209,8 +209,10 @@ def training_step(
     # NMG regions, from predicted and label centres.
     gamma_a, beta_a = model.nmg.anchors.angles()
     infer = InferenceConfig()
-    batch = {k: [] for k in ("image", "points", "fusion", "grasp2d", "soft", "offset", "offset_mask")}
+    keys = ("points", "fusion_cells", "fusion_point", "grasp2d", "soft", "offset", "offset_mask")
+    batch = {k: [] for k in keys}
     matched = []
+    cells_per_image, distinct_points = out["features"][0, 0].numel(), 0
     for b, view in enumerate(views):
         heat_logits, heads = ghm_numpy({k: v.detach() for k, v in out.items()}, b)
         centres = _predicted_centres(heat_logits, heads, view, config, mc, infer, rng)
@@ -227,20 +229,21 @@ def training_step(
             centre_m[regions.keep], R0[regions.keep], view.label_T_camera, gamma_a, beta_a, mc
         )
         matched.append(tg.matched)
-        n = len(kept)
-        batch["image"].append(np.full(n, b))
         batch["points"].append(regions.points)
-        batch["fusion"].append(regions.fusion_index)
+        # Into the cells of the whole batch, and into the distinct points of the whole batch.
+        batch["fusion_cells"].append(regions.fusion_cells + b * cells_per_image)
+        batch["fusion_point"].append(regions.fusion_point + distinct_points)
+        distinct_points += len(regions.fusion_cells)
         batch["grasp2d"].append(grasp2d_features(kept, mc))
         batch["soft"].append(tg.soft if mc.multi_label else one_hot_targets(tg.soft))
         batch["offset"].append(tg.offset)
         batch["offset_mask"].append(tg.offset_mask)
     result = StepResult()
-    if batch["image"]:
+    if batch["points"]:
         cat = {k: torch.from_numpy(np.concatenate(v)).to(device) for k, v in batch.items()}
         with autocast:
             logits, offsets = model.local(
-                out["features"], cat["image"], cat["points"], cat["fusion"], cat["grasp2d"]
+                out["features"], cat["points"], cat["fusion_cells"], cat["fusion_point"], cat["grasp2d"]
             )
         if mc.multi_label:
             parts["anchor"] = focal_loss(logits, cat["soft"])
@@ -252,7 +255,7 @@ def training_step(
                 else logits.sum() * 0.0
             )
         parts["offset"] = masked_smooth_l1(offsets, cat["offset"], cat["offset_mask"])
-        result.regions = len(cat["image"])
+        result.regions = len(cat["points"])
         if shift_anchors and mc.anchor_shift and matched:
             model.nmg.anchors.observe(np.concatenate(matched))
     total = sum(WEIGHTS[k] * v for k, v in parts.items() if not (frozen and k in GHM_LOSSES))
