@@ -44,7 +44,7 @@ def test_crop_removes_the_table_and_keeps_the_block():
 
 def test_crop_keeps_to_the_workspace_square():
     obs = _top_down_obs()
-    small = ExecutionLimits(workspace_center_xy=(0.03, 0.0), workspace_half_m=0.02)
+    small = ExecutionLimits(workspace_center_xy=(0.03, 0.0), workspace_half_xy_m=(0.02, 0.02))
     points = cropped_world_points(obs, CloudSettings(crop_margin_m=0.0), small)
     assert len(points) > 0
     assert np.all(np.abs(points[:, 0] - 0.03) <= 0.02 + 1e-6) and np.all(np.abs(points[:, 1]) <= 0.02 + 1e-6)

@@ -34,16 +34,21 @@ def test_angle_from_vertical():
 
 
 def test_execution_mask_cone_and_workspace():
-    limits = ExecutionLimits(max_approach_deg=60.0, workspace_center_xy=(0.1, 0.0), workspace_half_m=0.05)
+    # A rectangle 0.1 m deep (x) and 0.2 m wide (y), centred at x = 0.1 m.
+    limits = ExecutionLimits(
+        max_approach_deg=60.0, workspace_center_xy=(0.1, 0.0), workspace_half_xy_m=(0.05, 0.1)
+    )
     tilt70 = Rotation.from_euler("y", 70, degrees=True).as_matrix() @ TOP_DOWN
     T = np.concatenate(
         [
             _grasp(TOP_DOWN, [0.12, 0.04, 0.05]),
             _grasp(TOP_DOWN, [0.0, 0.0, 0.05]),
             _grasp(tilt70, [0.1, 0, 0.05]),
+            _grasp(TOP_DOWN, [0.1, -0.09, 0.05]),  # 9 cm out in y: inside
+            _grasp(TOP_DOWN, [0.19, 0.0, 0.05]),  # 9 cm out in x: outside
         ]
     )
-    np.testing.assert_array_equal(execution_mask(T, limits), [True, False, False])
+    np.testing.assert_array_equal(execution_mask(T, limits), [True, False, False, True, False])
 
 
 def test_lowest_fingertip_of_a_top_down_grasp():
@@ -104,7 +109,7 @@ def test_table_free_checks_the_whole_gripper_open_and_at_width():
 
 
 @pytest.mark.parametrize(
-    "bad", [{"max_approach_deg": 0.0}, {"workspace_half_m": -1.0}, {"table_clearance_m": -0.1}]
+    "bad", [{"max_approach_deg": 0.0}, {"workspace_half_xy_m": (0.2, -1.0)}, {"table_clearance_m": -0.1}]
 )
 def test_limits_validate(bad):
     from hggd_sim.config import from_table

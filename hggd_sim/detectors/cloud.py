@@ -1,9 +1,9 @@
 """The observed point cloud of a non-privileged detector: back-project, crop, voxelise, normals.
 
 Only the depth image, the intrinsics K and the camera pose are used (RGB is not). The crop
-keeps the workspace square of :class:`ExecutionLimits`, widened by ``crop_margin_m`` so
+keeps the workspace rectangle of :class:`ExecutionLimits`, widened by ``crop_margin_m`` so
 that objects across its border keep their far side (grasp centres must still lie inside
-the square), above its table top (a real robot knows its table and workspace); that also
+the rectangle), above its table top (a real robot knows its table and workspace); that also
 removes the table plane: points less than ``min_height_m`` above the table top go.
 """
 
@@ -26,7 +26,7 @@ class CloudSettings:
     """How the observed cloud is prepared.
 
     Attributes:
-        crop_margin_m: the crop square is the workspace square widened by this, metres.
+        crop_margin_m: the crop is the workspace rectangle widened by this on every side, metres.
         min_height_m: points at most this far above the table top are dropped (the table).
         max_height_m: points higher than this above the table are dropped.
         voxel_m: side of the downsampling voxel, metres (one averaged point per voxel).
@@ -85,9 +85,10 @@ def crop_to_workspace(
     T = np.asarray(T_world_camera).astype(np.float32)
     world = np.asarray(points_camera, dtype=np.float32) @ T[:3, :3].T + T[:3, 3]
     offset = world[:, :2] - np.asarray(limits.workspace_center_xy, dtype=np.float32)
+    half = np.asarray(limits.workspace_half_xy_m, dtype=np.float32) + settings.crop_margin_m
     height = world[:, 2] - limits.table_top_z
     keep = (
-        np.all(np.abs(offset) <= limits.workspace_half_m + settings.crop_margin_m, axis=1)
+        np.all(np.abs(offset) <= half, axis=1)
         & (height > settings.min_height_m)
         & (height <= settings.max_height_m)
     )

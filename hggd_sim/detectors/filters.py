@@ -8,7 +8,10 @@ grasps for the same reasons:
 * the fingertips stay ``table_clearance_m`` above the table while closing: the 2F-85's
   fingertips advance up to 13 mm along the approach as the jaws close, so the tip depth
   is taken at the width where the pads meet the object (the contact width);
-* the grasp centre inside the workspace square (a real robot knows its workspace);
+* the grasp centre inside the workspace rectangle (a real robot knows its workspace): by
+  default 0.4 m deep (x) and 0.6 m wide (y), where the UR5e reaches a straight-down grasp
+  3 cm above the table from home (it reaches |y| <= 0.40 m for x <= 0.15 m, |y| <= 0.30 m
+  at x = 0.20 m and nothing past x = 0.25 m);
 * no 2F-85 box below the table top, at the grasp width nor fully open
   (:func:`table_free`; a cropped cloud holds no table points to collide with).
 
@@ -37,8 +40,9 @@ class ExecutionLimits:
         max_approach_deg: largest angle between the approach and straight down, degrees.
         table_top_z: height of the table top in the world, metres.
         table_clearance_m: the fingertips stay this far above the table top.
-        workspace_center_xy: centre of the workspace square on the table, metres.
-        workspace_half_m: half side of the square that grasp centres must lie in, metres.
+        workspace_center_xy: centre of the workspace rectangle on the table, metres.
+        workspace_half_xy_m: half sides (x, y) of the rectangle that grasp centres must lie
+            in, metres.
         pad_contact_margin_m: a lifted grasp keeps its contacts this far behind the fingertips.
     """
 
@@ -46,7 +50,7 @@ class ExecutionLimits:
     table_top_z: float = TABLE_TOP_Z
     table_clearance_m: float = 0.003
     workspace_center_xy: tuple[float, float] = (0.0, 0.0)
-    workspace_half_m: float = 0.2
+    workspace_half_xy_m: tuple[float, float] = (0.2, 0.3)
     pad_contact_margin_m: float = 0.005
 
     def validate(self) -> None:
@@ -54,8 +58,9 @@ class ExecutionLimits:
             raise ConfigError("", "max_approach_deg", f"must be in (0, 180], got {self.max_approach_deg}")
         if self.table_clearance_m < 0.0:
             raise ConfigError("", "table_clearance_m", "must be >= 0")
-        if self.workspace_half_m <= 0.0:
-            raise ConfigError("", "workspace_half_m", "must be positive")
+        half = self.workspace_half_xy_m
+        if len(half) != 2 or min(half) <= 0.0:
+            raise ConfigError("", "workspace_half_xy_m", f"must be two positive half sides, got {half}")
         if self.pad_contact_margin_m < 0.0:
             raise ConfigError("", "pad_contact_margin_m", "must be >= 0")
 
@@ -109,11 +114,11 @@ def lift_to_clear_table(
 
 
 def execution_mask(T_world_grasp: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
-    """(N,) bool, approach within the cone and centre within the workspace square."""
+    """(N,) bool, approach within the cone and centre within the workspace rectangle."""
     T = np.asarray(T_world_grasp, dtype=np.float64)
     cone = angle_from_vertical(T) <= np.radians(limits.max_approach_deg) + 1e-9
     offset = T[:, :2, 3] - np.asarray(limits.workspace_center_xy)
-    inside = np.all(np.abs(offset) <= limits.workspace_half_m, axis=1)
+    inside = np.all(np.abs(offset) <= np.asarray(limits.workspace_half_xy_m), axis=1)
     return cone & inside
 
 

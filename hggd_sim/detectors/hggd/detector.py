@@ -78,7 +78,7 @@ class HggdSettings:
             box (pads and follower links), fully open or at the returned opening; the
             opening is chosen as for ``occlusion_band_m``, and with it. Off by default.
             ``policies/hggd-clear.toml`` sets 5 mm and a 15 mm band: on the 160 test views
-            CFR 0.819 -> 0.957, CR 0.637 -> 0.580, AS 0.536 -> 0.539.
+            CFR 0.819 -> 0.957, CR 0.640 -> 0.583, AS 0.533 -> 0.534.
         width_margin_m: added to each returned width (at most 85 mm) after the checks, which
             use the predicted width (see :meth:`_finish`).
         max_grasps: grasps returned at most.
