@@ -138,6 +138,13 @@ class _CheckpointDetector:
         self.fused_nmg = FusedNMG(self.model.nmg) if self.settings.fused_nmg else None
         self.last_timings: dict[str, float] = {}
 
+    def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
+        """The subclass's ``_detect``, with NumPy's BLAS on one thread (:func:`single_thread_blas`)."""
+        from hggd_sim.detectors.hggd.model import single_thread_blas
+
+        with single_thread_blas():
+            return self._detect(obs, rng)
+
     def _finish(
         self,
         obs: Observation,
@@ -226,12 +233,6 @@ class HggdDetector(_CheckpointDetector):
 
     name = "hggd"
 
-    def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
-        from hggd_sim.detectors.hggd.model import single_thread_blas
-
-        with single_thread_blas():
-            return self._detect(obs, rng)
-
     def _detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
         from hggd_sim.detectors.hggd.model import predict
 
@@ -257,12 +258,6 @@ class Heatmap4DofDetector(_CheckpointDetector):
     """The GHM alone, as top-down planar grasps (non-privileged)."""
 
     name = "heatmap-4dof"
-
-    def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
-        from hggd_sim.detectors.hggd.model import single_thread_blas
-
-        with single_thread_blas():
-            return self._detect(obs, rng)
 
     def _detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
         import torch
