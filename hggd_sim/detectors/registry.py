@@ -172,12 +172,13 @@ def policy_settings_dict(policy: PolicySpec) -> dict[str, Any]:
     }
     checkpoint_path = getattr(policy.settings, "checkpoint_path", None)
     if callable(checkpoint_path):
-        out["checkpoint_sha256"] = file_sha256(Path(checkpoint_path()), policy.source or policy.name)
+        out["checkpoint_sha256"] = _checkpoint_sha256(Path(checkpoint_path()), policy.source or policy.name)
     return out
 
 
-def file_sha256(path: Path, source: str = "<policy>") -> str:
-    """The hex sha256 of a file's bytes; a missing file is a :class:`ConfigError` of ``source``."""
+def _checkpoint_sha256(path: Path, source: str = "<policy>") -> str:
+    """The hex sha256 of a checkpoint's bytes; an unreadable file is a :class:`ConfigError` of
+    ``source`` on ``settings.checkpoint``."""
     digest = hashlib.sha256()
     try:
         with open(path, "rb") as f:
