@@ -137,3 +137,35 @@ def test_hggd_keeps_its_fingers_clear_of_the_observed_points():
     beside = np.vstack([faces, [0.0535, 0.0, 0.046]])
     assert len(_choose(host, obs, T, [0.04], beside)[0]) == 0
     assert len(_choose(_opening_host(finger_clearance_m=0.002), obs, T, [0.04], beside)[0]) == 1
+
+
+def test_hggd_falls_back_to_the_checked_grasps_when_the_finger_checks_leave_none():
+    from types import SimpleNamespace
+
+    from hggd_sim.detectors.base import StageTimer
+    from hggd_sim.transforms import invert
+
+    # The cloud: a 40 mm block top at z = 0.1 between the jaws of a 50 mm grasp, nothing at
+    # the pads. The depth image: a surface at z = 0.13 over everything, so that the fingers
+    # (up to 37.5 mm above their tips) lie in the 1.5 cm band behind it at every opening.
+    g = np.linspace(-0.02, 0.02, 9)
+    top = np.array([[x, y, 0.1] for x in g for y in g])
+    T_CW = invert(T_WC)
+    cloud_camera = top @ T_CW[:3, :3].T + T_CW[:3, 3]
+    obs = SimpleNamespace(depth_m=_depth(0.13), K=K, T_world_camera=T_WC)
+    T = make_T(DOWN, [0.0, 0.0, 0.095])[None]
+
+    def finish(**settings):
+        host = _opening_host(**settings)
+        return host._finish(obs, T, np.array([0.05]), np.array([0.9]), StageTimer(), cloud_camera)
+
+    plain = finish()
+    assert len(plain) == 1 and plain.width_m[0] == pytest.approx(0.07)  # 50 mm + the 20 mm margin
+    assert len(finish(occlusion_band_m=0.015)) == 0  # off by default: nothing is returned
+    fallback = finish(occlusion_band_m=0.015, fallback_to_unchecked=True)
+    np.testing.assert_array_equal(fallback.T_world_grasp, plain.T_world_grasp)
+    np.testing.assert_array_equal(fallback.width_m, plain.width_m)
+    # A band the fingers are not in (the surface is 10 cm above them) keeps the strict result.
+    obs.depth_m = _depth(0.25)
+    strict = finish(occlusion_band_m=0.015, fallback_to_unchecked=True)
+    assert len(strict) == 1 and strict.width_m[0] == pytest.approx(0.07)

@@ -269,6 +269,19 @@ def test_a_run_with_other_weights_is_not_resumed_unless_made_before_the_field(tm
     assert err.value.field == "policy_settings.settings.k"
 
 
+def test_a_run_made_before_a_behaviour_switch_resumes_only_with_its_old_value(tmp_path):
+    out = tmp_path / "run"
+
+    def config(**settings):
+        return RunConfig("pile", "hggd-clear", 0, CONFIG.task_settings, {"settings": settings})
+
+    RunStore.open(out, config(occlusion_band_m=0.015)).close()  # as made before the field existed
+    RunStore.open(out, config(occlusion_band_m=0.015, fallback_to_unchecked=False)).close()
+    with pytest.raises(RunConfigMismatch, match="stored False, requested True") as err:
+        RunStore.open(out, config(occlusion_band_m=0.015, fallback_to_unchecked=True))
+    assert err.value.field == "policy_settings.settings.fallback_to_unchecked"
+
+
 def test_a_run_made_under_older_episode_rules_is_not_resumed(tmp_path):
     out = tmp_path / "run"
     RunStore.open(out, CONFIG).close()

@@ -47,9 +47,16 @@ _R = TypeVar("_R", AttemptRecord, EpisodeRecord)
 PROTOCOL_VERSION = 2
 #: The version of a config.json written before the field existed.
 UNVERSIONED_PROTOCOL = 1
-#: Fields added to config.json after runs had been made without them: a stored config that
-#: lacks one is compared without it (its run resumes as it always did).
-LATER_FIELDS = ("policy_settings.checkpoint_sha256",)
+#: Stands for "not recorded" in :data:`LATER_FIELDS`: any requested value matches.
+UNRECORDED = "<unrecorded>"
+#: Fields added to config.json after runs had been made without them, each with the value
+#: such a run had: a stored config that lacks one is compared as if it held that value
+#: (:data:`UNRECORDED`: compared without it), so its run resumes as it always did, and a
+#: request for the new behaviour is refused.
+LATER_FIELDS = {
+    "policy_settings.checkpoint_sha256": UNRECORDED,
+    "policy_settings.settings.fallback_to_unchecked": False,
+}
 
 
 def episode_seed(run_seed: int, index: int) -> int:
@@ -377,11 +384,8 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
         raise RunDirectoryError(f"{path}: cannot read the stored run config: {e}") from None
     if isinstance(stored, dict):
         stored = {"protocol": UNVERSIONED_PROTOCOL, **stored}
-    diffs = [
-        d
-        for d in differing_fields(stored, config.to_dict())
-        if not (d in LATER_FIELDS and lookup_dotted(stored, d) == "<absent>")
-    ]
+    requested = config.to_dict()
+    diffs = [d for d in differing_fields(stored, requested) if not _as_before(stored, requested, d)]
     if "protocol" in diffs:  # named first: other differences matter only under the same rules
         raise RunConfigMismatch(
             str(path),
@@ -396,9 +400,26 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
         raise RunConfigMismatch(
             str(path),
             first,
-            f"stored {lookup_dotted(stored, first)!r}, requested {lookup_dotted(config.to_dict(), first)!r}; "
+            f"stored {_stored_value(stored, first)!r}, requested {lookup_dotted(requested, first)!r}; "
             f"a run resumes only with the same config, use another --out directory{also}",
         )
+
+
+def _as_before(stored: dict, requested: dict, dotted: str) -> bool:
+    """True when ``dotted`` is a later field that ``stored`` lacks, and ``requested`` holds
+    the value runs had before it (or the field was not recorded)."""
+    if dotted not in LATER_FIELDS or lookup_dotted(stored, dotted) != "<absent>":
+        return False
+    before = LATER_FIELDS[dotted]
+    return before == UNRECORDED or lookup_dotted(requested, dotted) == before
+
+
+def _stored_value(stored: dict, dotted: str):
+    """The stored value, or for a later field the stored config lacks, the value it had."""
+    value = lookup_dotted(stored, dotted)
+    if value == "<absent>" and LATER_FIELDS.get(dotted, UNRECORDED) != UNRECORDED:
+        return LATER_FIELDS[dotted]
+    return value
 
 
 def _append_line(f: IO[bytes], line: str) -> None:

@@ -17,7 +17,8 @@
    point within ``finger_clearance_m`` of them, and (``occlusion_band_m``) none of them in
    the unseen space just behind the observed surface, which counts as occupied. A grasp
    whose fingers fail either check fully open (the approach) is dropped; the others open
-   wider until their fingers pass (:meth:`_CheckpointDetector._choose_opening`);
+   wider until their fingers pass (:meth:`_CheckpointDetector._choose_opening`). If that
+   leaves no grasp, the grasps before it are kept (``fallback_to_unchecked``);
 4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score, the best ``max_grasps``.
 
 ``heatmap-4dof`` (:class:`Heatmap4DofDetector`) is the planar method HGGD improves on: the
@@ -77,6 +78,11 @@ class HggdSettings:
         finger_clearance_m: if positive, no observed point may lie within this of a finger
             box (pads and follower links), fully open or at the returned opening; the
             opening is chosen as for ``occlusion_band_m``, and with it. Off by default.
+        fallback_to_unchecked: when ``occlusion_band_m`` and ``finger_clearance_m`` leave
+            no grasp, return the grasps that passed the other checks (at their opening of
+            predicted width + ``width_margin_m``) rather than none, so that an episode does
+            not end for want of a grasp. Off by default (runs made before it existed had it
+            off); ``policies/hggd-clear.toml`` turns it on.
             ``policies/hggd-clear.toml`` sets 5 mm and a 15 mm band: on the 160 test views
             CFR 0.819 -> 0.957, CR 0.640 -> 0.583, AS 0.533 -> 0.534.
         width_margin_m: added to each returned width (at most 85 mm) after the checks, which
@@ -94,6 +100,7 @@ class HggdSettings:
     min_points_between: int = 3
     occlusion_band_m: float = 0.0
     finger_clearance_m: float = 0.0
+    fallback_to_unchecked: bool = False
     width_margin_m: float = 0.02
     max_grasps: int = 50
     bf16: bool = True
@@ -186,7 +193,12 @@ class _CheckpointDetector:
             # into the object.
             opening = np.clip(width + s.width_margin_m, MIN_WIDTH_M, MAX_WIDTH_M)
             if len(T) and (s.occlusion_band_m > 0 or s.finger_clearance_m > 0):
-                T, opening, score = self._choose_opening(obs, T, opening, score, points, tree)
+                strict = self._choose_opening(obs, T, opening, score, points, tree)
+                # When the finger checks leave nothing, the grasps that passed the checks
+                # above are returned instead (if asked): an episode does not end for want of
+                # a grasp that the stricter checks would only have preferred to avoid.
+                if len(strict[0]) or not s.fallback_to_unchecked:
+                    T, opening, score = strict
         with timer.stage("nms"):
             result = grasp_nms(Grasps(T, opening, score).sorted(), DETECTOR_NMS)[: s.max_grasps]
         return result
