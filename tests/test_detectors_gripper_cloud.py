@@ -145,27 +145,28 @@ def test_hggd_falls_back_to_the_checked_grasps_when_the_finger_checks_leave_none
     from hggd_sim.detectors.base import StageTimer
     from hggd_sim.transforms import invert
 
-    # The cloud: a 40 mm block top at z = 0.1 between the jaws of a 50 mm grasp, nothing at
-    # the pads. The depth image: a surface at z = 0.13 over everything, so that the fingers
-    # (up to 37.5 mm above their tips) lie in the 1.5 cm band behind it at every opening.
+    # Two 50 mm grasps, each over a 40 mm block top (z = 0.1) in the cloud, nothing at the
+    # pads: A at x = 0, B at x = 0.15. The depth image puts a surface at z = 0.13 over A
+    # (|x| <= 5 cm), so that A's fingers (up to 37.5 mm above their tips) lie in the 1.5 cm
+    # band behind it at every opening; B's fingers are in front of the table, in view.
     g = np.linspace(-0.02, 0.02, 9)
-    top = np.array([[x, y, 0.1] for x in g for y in g])
+    top = np.array([[x0 + x, y, 0.1] for x0 in (0.0, 0.15) for x in g for y in g])
     T_CW = invert(T_WC)
     cloud_camera = top @ T_CW[:3, :3].T + T_CW[:3, 3]
-    obs = SimpleNamespace(depth_m=_depth(0.13), K=K, T_world_camera=T_WC)
-    T = make_T(DOWN, [0.0, 0.0, 0.095])[None]
+    obs = SimpleNamespace(depth_m=_depth(0.13, half_width_m=0.05), K=K, T_world_camera=T_WC)
+    T = np.stack([make_T(DOWN, [x0, 0.0, 0.095]) for x0 in (0.0, 0.15)])
 
-    def finish(**settings):
+    def centres_x(**settings):
         host = _opening_host(**settings)
-        return host._finish(obs, T, np.array([0.05]), np.array([0.9]), StageTimer(), cloud_camera)
+        found = host._finish(obs, T, np.array([0.05, 0.05]), np.array([0.9, 0.8]), StageTimer(), cloud_camera)
+        assert np.allclose(found.width_m, 0.07)  # 50 mm + the 20 mm margin, wide enough
+        return sorted(np.round(found.centers[:, 0], 3))
 
-    plain = finish()
-    assert len(plain) == 1 and plain.width_m[0] == pytest.approx(0.07)  # 50 mm + the 20 mm margin
-    assert len(finish(occlusion_band_m=0.015)) == 0  # off by default: nothing is returned
-    fallback = finish(occlusion_band_m=0.015, fallback_to_unchecked=True)
-    np.testing.assert_array_equal(fallback.T_world_grasp, plain.T_world_grasp)
-    np.testing.assert_array_equal(fallback.width_m, plain.width_m)
-    # A band the fingers are not in (the surface is 10 cm above them) keeps the strict result.
-    obs.depth_m = _depth(0.25)
-    strict = finish(occlusion_band_m=0.015, fallback_to_unchecked=True)
-    assert len(strict) == 1 and strict.width_m[0] == pytest.approx(0.07)
+    assert centres_x() == [0.0, 0.15]
+    assert centres_x(occlusion_band_m=0.015) == [0.15]
+    # The band leaves B, so the fallback does not bring A back.
+    assert centres_x(occlusion_band_m=0.015, fallback_to_unchecked=True) == [0.15]
+    # A surface over both: the band leaves nothing; the fallback returns both as checked.
+    obs.depth_m = _depth(0.13)
+    assert centres_x(occlusion_band_m=0.015) == []
+    assert centres_x(occlusion_band_m=0.015, fallback_to_unchecked=True) == [0.0, 0.15]

@@ -78,13 +78,13 @@ class HggdSettings:
         finger_clearance_m: if positive, no observed point may lie within this of a finger
             box (pads and follower links), fully open or at the returned opening; the
             opening is chosen as for ``occlusion_band_m``, and with it. Off by default.
+            ``policies/hggd-clear.toml`` sets 5 mm and a 15 mm band: on the 160 test views
+            CFR 0.819 -> 0.957, CR 0.640 -> 0.583, AS 0.533 -> 0.534.
         fallback_to_unchecked: when ``occlusion_band_m`` and ``finger_clearance_m`` leave
             no grasp, return the grasps that passed the other checks (at their opening of
             predicted width + ``width_margin_m``) rather than none, so that an episode does
             not end for want of a grasp. Off by default (runs made before it existed had it
             off); ``policies/hggd-clear.toml`` turns it on.
-            ``policies/hggd-clear.toml`` sets 5 mm and a 15 mm band: on the 160 test views
-            CFR 0.819 -> 0.957, CR 0.640 -> 0.583, AS 0.533 -> 0.534.
         width_margin_m: added to each returned width (at most 85 mm) after the checks, which
             use the predicted width (see :meth:`_finish`).
         max_grasps: grasps returned at most.
