@@ -406,20 +406,15 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
 
 
 def _as_before(stored: dict, requested: dict, dotted: str) -> bool:
-    """True when ``dotted`` is a later field that ``stored`` lacks, and ``requested`` holds
-    the value runs had before it (or the field was not recorded)."""
-    if dotted not in LATER_FIELDS or lookup_dotted(stored, dotted) != "<absent>":
-        return False
-    before = LATER_FIELDS[dotted]
-    return before == UNRECORDED or lookup_dotted(requested, dotted) == before
+    """True when ``dotted`` differs only because ``stored`` predates it: the value runs had
+    before it (or :data:`UNRECORDED`) is what ``requested`` holds."""
+    return _stored_value(stored, dotted) in (UNRECORDED, lookup_dotted(requested, dotted))
 
 
 def _stored_value(stored: dict, dotted: str):
     """The stored value, or for a later field the stored config lacks, the value it had."""
     value = lookup_dotted(stored, dotted)
-    if value == "<absent>" and LATER_FIELDS.get(dotted, UNRECORDED) != UNRECORDED:
-        return LATER_FIELDS[dotted]
-    return value
+    return LATER_FIELDS.get(dotted, value) if value == "<absent>" else value
 
 
 def _append_line(f: IO[bytes], line: str) -> None:
