@@ -34,11 +34,11 @@ STEP = tr.TrainConfig(batch_size=1, k_center_train=4, gt_centres=4)
 
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory):
-    """A one-scene, one-view dataset (seed 1: its view holds about 30 labels)."""
+    """A one-scene, one-view dataset (seed 3: its view holds 21 labels)."""
     out = tmp_path_factory.mktemp("hggd-data")
     with pytest.MonkeyPatch.context() as mp:  # the autouse cache fixture is per test
         mp.setenv("HGGD_SIM_CACHE", str(tmp_path_factory.mktemp("hggd-cache")))
-        spec = ds.DatasetSpec(objects="procedural", scenes=1, views=1, seed=1, labels=FAST)
+        spec = ds.DatasetSpec(objects="procedural", scenes=1, views=1, seed=3, labels=FAST)
         ds.generate_dataset(spec, out, progress=False)
     return out
 
@@ -264,11 +264,12 @@ def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
     assert not detector.privileged
     grasps = detector.detect(obs, np.random.default_rng(0))
     validate_grasps(grasps, "hggd")
-    assert len(grasps) > 0  # about 5 survive the collision check with this seed and scene
+    assert len(grasps) > 0  # 7 survive the collision check with this seed and scene
     timings = detector.last_timings
     assert {"preprocess", "ghm", "regions", "nmg", "decode", "collision", "nms"} <= set(timings)
     assert len(grasps) <= detector.settings.max_grasps
-    # What survives is a subset of the network's candidates, in the world frame.
+    # What survives is a subset of the network's candidates, in the world frame; a grasp
+    # whose fingertips would reach the table is moved back along its approach (grasp x).
     found, _ = predict(
         detector.model,
         obs.rgb,
@@ -280,9 +281,15 @@ def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
         detector.fused_nmg,
     )
     candidates = obs.T_world_camera @ found.T_camera_grasp
+    moved = 0
     for T, s in zip(grasps.T_world_grasp, grasps.score):
-        match = np.abs(candidates - T).reshape(len(candidates), -1).max(axis=1) < 1e-6
+        same_rotation = np.abs(candidates[:, :3, :3] - T[:3, :3]).max(axis=(1, 2)) < 1e-6
+        back = np.einsum("ni,i->n", candidates[:, :3, 3] - T[:3, 3], T[:3, 0])  # metres moved back
+        off_line = np.linalg.norm(candidates[:, :3, 3] - T[:3, 3] - back[:, None] * T[:3, 0], axis=1)
+        match = same_rotation & (off_line < 1e-6) & (back > -1e-6) & (back < 0.02)
         assert match.any() and np.isclose(found.score[match], s).any()
+        moved += int(not (match & (back < 1e-6)).any())
+    assert moved < len(grasps)  # most are returned where the network put them
 
 
 def test_detection_runs_numpy_s_blas_on_one_thread(view_dir, tmp_path, monkeypatch):

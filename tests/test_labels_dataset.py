@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -14,6 +14,7 @@ from hggd_sim.labels import dataset as ds
 from hggd_sim.labels.scene_labels import SceneLabelConfig
 from hggd_sim.labels.view_labels import read_view_labels
 from hggd_sim.labels.views import ViewSampler
+from hggd_sim.objects.decompose import DecompositionParams
 from hggd_sim.scene.io import read_camera
 
 FAST = SceneLabelConfig(sampling=AntipodalConfig(n_surface_points=60, n_approach=4))
@@ -83,6 +84,7 @@ def test_dataset_files_resume_and_eval_offline(tmp_path, monkeypatch, capsys):
         scene_dir = out / "scenes" / ds.scene_id(k)
         meta = json.loads((scene_dir / "scene.json").read_text())
         assert meta["task"] == ("pile", "packed")[k] and meta["layout"] == meta["task"]
+        assert meta["decomposition"] == asdict(DecompositionParams())
         poses = []
         for j in range(2):
             view = scene_dir / f"view_{j:02d}"
@@ -157,3 +159,36 @@ def test_a_scene_that_cannot_be_built_is_recorded_and_the_run_goes_on(tmp_path, 
     with pytest.raises(ConfigError):
         one = ds.DatasetSpec(objects="procedural", scenes=1, seed=4)
         ds.generate_dataset(one, tmp_path / "x", progress=False)
+
+
+def test_a_scene_is_rebuilt_with_the_hulls_it_was_labelled_on(tmp_path, monkeypatch):
+    from hggd_sim.labels import evaluate
+    from hggd_sim.scene import generate
+
+    scene_dir = tmp_path / "00000"
+    scene_dir.mkdir()
+    meta = {"objects_spec": "procedural", "index": 0, "scene_seed": 5, "objects": []}
+    (scene_dir / "scene.json").write_text(json.dumps(meta))
+    built = []
+
+    def capture(recipe, seed, *args, **kwargs):
+        built.append((recipe.decomposition, seed))
+        raise RuntimeError("captured")
+
+    monkeypatch.setattr(generate, "build_scene", capture)
+    with pytest.raises(RuntimeError, match="captured"):
+        evaluate.restore_scene(scene_dir)
+    # Written before scene.json recorded the hulls: the defaults of then.
+    assert built[-1] == (ds.UNRECORDED_DECOMPOSITION, 5)
+    assert ds.UNRECORDED_DECOMPOSITION != DecompositionParams()
+
+    recorded = DecompositionParams(threshold=0.06, max_convex_hull=8)
+    (scene_dir / "scene.json").write_text(json.dumps(meta | {"decomposition": asdict(recorded)}))
+    with pytest.raises(RuntimeError, match="captured"):
+        evaluate.restore_scene(scene_dir)
+    assert built[-1] == (recorded, 5)
+
+    bad = meta | {"decomposition": asdict(recorded) | {"preprocess_mode": "sometimes"}}
+    (scene_dir / "scene.json").write_text(json.dumps(bad))
+    with pytest.raises(ConfigError, match="scene.json.*decomposition.preprocess_mode"):
+        evaluate.restore_scene(scene_dir)

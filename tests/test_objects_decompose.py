@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from hggd_sim.objects import decompose
-from hggd_sim.objects.decompose import DecompositionParams, build_cache, lookup
+from hggd_sim.objects.decompose import DecompositionParams, build_cache, hull_excess_m, lookup
 from hggd_sim.objects.prepare import prepare_mesh
 from hggd_sim.objects.source import ObjectSource
 
@@ -43,8 +43,26 @@ def test_key_covers_content_and_every_parameter(tmp_path):
     assert lookup(mesh, params, [tmp_path]) is not None
     assert lookup(mesh, DecompositionParams(threshold=0.05), [tmp_path]) is None
     assert lookup(mesh, DecompositionParams(max_ch_vertex=64), [tmp_path]) is None
+    assert lookup(mesh, DecompositionParams(preprocess_mode="auto"), [tmp_path]) is None
+    # Entries written before preprocess_mode existed (CoACD's "auto"), such as the
+    # committed ones of the earlier defaults, keep their key.
+    earlier = DecompositionParams(threshold=0.08, max_convex_hull=16, preprocess_mode="auto")
+    assert earlier.key() == "a8bbe819d0"
     other = prepare_mesh(trimesh.creation.box((0.05, 0.05, 0.051)), "b", "b", "t")
     assert lookup(other, params, [tmp_path]) is None
+
+
+def test_hull_excess_measures_how_far_the_hulls_stand_outside_the_mesh(tmp_path):
+    mesh = prepare_mesh(_l_shape(), "L", "L", "t")
+    # One hull over the whole L spans its inner corner. The middle of that face,
+    # (0.01, 0.03), is 20 mm from both inner walls (x = -0.01 and y = 0.01).
+    single = hull_excess_m(mesh, [mesh.vertices], samples=50_000)
+    assert single.max() == pytest.approx(0.02, abs=1e-3)
+    assert np.median(single) < 1e-4  # the rest of that hull lies on the mesh
+    parts = hull_excess_m(mesh, decompose.decompose(mesh, DecompositionParams(), tmp_path), samples=50_000)
+    assert np.percentile(parts, 99) < 1e-3 and parts.max() < 0.5 * single.max()
+    box = prepare_mesh(trimesh.creation.box((0.05, 0.04, 0.03)), "b", "b", "t")
+    assert hull_excess_m(box, [box.vertices], samples=20_000).max() < 1e-6
 
 
 def test_corrupt_entry_is_a_miss_not_a_crash(tmp_path):

@@ -282,6 +282,20 @@ def test_a_run_made_before_a_behaviour_switch_resumes_only_with_its_old_value(tm
     assert err.value.field == "policy_settings.settings.fallback_to_unchecked"
 
 
+def test_a_run_made_before_the_preprocess_mode_was_recorded_resumes_only_with_auto(tmp_path):
+    out = tmp_path / "run"
+
+    def config(**decomposition):
+        task = {"scene": {"decomposition": {"threshold": 0.08, **decomposition}}}
+        return RunConfig("pile", "hggd", 0, task, {"settings": {}})
+
+    RunStore.open(out, config()).close()  # as made before the field existed
+    RunStore.open(out, config(preprocess_mode="auto")).close()
+    with pytest.raises(RunConfigMismatch, match="stored 'auto', requested 'off'") as err:
+        RunStore.open(out, config(preprocess_mode="off"))
+    assert err.value.field == "task_settings.scene.decomposition.preprocess_mode"
+
+
 def test_a_run_made_under_older_episode_rules_is_not_resumed(tmp_path):
     out = tmp_path / "run"
     RunStore.open(out, CONFIG).close()

@@ -17,6 +17,10 @@ k, with the dataset's objects and seed ``SeedSequence([seed, k])``; its views co
 ``ycb-test`` objects and marks every scene ``test``. A train split refuses any object of
 ``ycb-test`` (also through ``ycb``, which holds them).
 
+Each ``scene.json`` records the CoACD settings of its hulls (``decomposition``), and a
+scene is rebuilt with them (:func:`recorded_decomposition`); a scene written before that
+was recorded had the defaults of then, :data:`UNRECORDED_DECOMPOSITION`.
+
 Resume: a scene with ``done.json`` is never redone; a scene folder without it is removed
 and generated again. A scene whose seed gives no valid scene (every candidate rejected,
 e.g. a pile of wide objects that spills out of the workspace) is not an error of the run:
@@ -37,14 +41,19 @@ from typing import Literal
 
 import numpy as np
 
+from hggd_sim.config import from_table
 from hggd_sim.errors import ConfigError, SceneError
 from hggd_sim.labels.scene_labels import SceneLabelConfig, scene_labels
 from hggd_sim.labels.view_labels import ViewLabelConfig, view_labels, write_view_labels
 from hggd_sim.labels.views import ViewSampler, set_camera_pose
+from hggd_sim.objects.decompose import DecompositionParams
 
 TEST_OBJECTS = "ycb-test"
 LAYOUTS = ("pile", "packed")
 DONE = "done.json"
+#: The hulls of scenes whose ``scene.json`` does not record them: the defaults until
+#: 2026-12-15, when they bulged up to 10 mm beyond the meshes (see DecompositionParams).
+UNRECORDED_DECOMPOSITION = DecompositionParams(threshold=0.08, max_convex_hull=16, preprocess_mode="auto")
 
 
 @dataclass(frozen=True)
@@ -121,11 +130,25 @@ def scene_seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence([seed, k]).generate_state(1)[0])
 
 
-def scene_task(spec_objects: str, k: int):
-    """The task (pile for even k, packed for odd k) with the dataset's objects."""
+def scene_task(spec_objects: str, k: int, decomposition: DecompositionParams | None = None):
+    """The task (pile for even k, packed for odd k) with the dataset's objects, and with
+    ``decomposition`` if given (else the task's)."""
+    from dataclasses import replace
+
     from hggd_sim.task import load_task
 
-    return load_task(LAYOUTS[k % 2]).with_objects(spec_objects)
+    task = load_task(LAYOUTS[k % 2]).with_objects(spec_objects)
+    if decomposition is None:
+        return task
+    return replace(task, scene=replace(task.scene, decomposition=decomposition))
+
+
+def recorded_decomposition(meta: dict, source: str) -> DecompositionParams:
+    """The CoACD settings a ``scene.json`` (``meta``, read from ``source``) records, or
+    :data:`UNRECORDED_DECOMPOSITION` for a scene written before they were recorded."""
+    if "decomposition" not in meta:
+        return UNRECORDED_DECOMPOSITION
+    return from_table(DecompositionParams, meta["decomposition"], source, "decomposition.")
 
 
 def is_done(scene_dir: Path) -> bool:
@@ -172,6 +195,7 @@ def generate_scene(spec: DatasetSpec, k: int, out: Path) -> dict:
         scene_seed=seed,
         dataset_seed=spec.seed,
         objects_spec=spec.objects,
+        decomposition=asdict(task.scene.decomposition),
         n_scene_labels=len(labels),
         view_labels=view_counts,
     )

@@ -2,11 +2,12 @@
 
 For each finished scene of the split the scene is rebuilt from its recorded task and
 ``scene_seed`` (``build_scene``), and every object is put back at the pose recorded in
-``scene.json`` (so the judged geometry is exactly the labelled one even if the physics
-differed on this machine; the object names must match, else the scene is an error). Each
-view's ``rgb.png``, ``depth.npy`` and ``camera.json`` make the observation; a privileged
-detector is bound to the rebuilt scene (with the view's camera), the others get the
-observation without segmentation. The detector's rng for view j of scene k is
+``scene.json``, with the hulls it was labelled on (its recorded CoACD settings), so the
+judged geometry is exactly the labelled one even if the physics differed on this machine
+or the defaults have changed since; the object names must match, else the scene is an
+error. Each view's ``rgb.png``, ``depth.npy`` and ``camera.json`` make the observation; a
+privileged detector is bound to the rebuilt scene (with the view's camera), the others get
+the observation without segmentation. The detector's rng for view j of scene k is
 ``SeedSequence([seed, k, j])``. Labels are the view's ``labels.npz`` decoded with its
 camera and depth.
 """
@@ -22,7 +23,7 @@ import mujoco
 import numpy as np
 
 from hggd_sim.errors import HggdSimError
-from hggd_sim.labels.dataset import scene_dirs, scene_task
+from hggd_sim.labels.dataset import recorded_decomposition, scene_dirs, scene_task
 from hggd_sim.labels.metrics import (
     OfflineMetrics,
     PredictionJudgement,
@@ -92,7 +93,8 @@ def restore_scene(scene_dir: Path):
     from hggd_sim.scene.generate import build_scene
 
     meta = json.loads((scene_dir / "scene.json").read_text())
-    task = scene_task(meta["objects_spec"], int(meta["index"]))
+    decomposition = recorded_decomposition(meta, str(scene_dir / "scene.json"))
+    task = scene_task(meta["objects_spec"], int(meta["index"]), decomposition)
     scene = build_scene(task.scene, int(meta["scene_seed"]))
     recorded = [o["name"] for o in meta["objects"]]
     if [o.name for o in scene.objects] != recorded:

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -33,20 +34,36 @@ log = logging.getLogger(__name__)
 class DecompositionParams:
     """CoACD settings (see the CoACD paper and ``coacd.run_coacd``).
 
-    The defaults trade a little concavity (threshold 0.08) and a short tree search for
-    speed, and decimate each hull to at most 32 vertices, which keeps contacts fast.
+    The hulls are what the simulation collides with, while the camera renders the mesh, so
+    they must not bulge beyond it. With the earlier defaults (threshold 0.08, at most 16
+    hulls, CoACD's manifold preprocessing on the meshes that are not watertight) the large
+    cup's 80 mm foot ring was 83-84 mm across in its hulls, its body up to 6.7 mm too wide,
+    and the clamps' hulls stood up to 10 mm outside their meshes. The preprocessing remeshes
+    at 1/50 of the object's size (2 mm here), and the 16-hull cap merges parts into cones.
+    These defaults (threshold 0.04, up to 32 hulls, no preprocessing) keep the hull surface
+    within 3.9 mm of the mesh on the cups, with the foot ring exact, and 6.7 mm on the clamps
+    (``experiments/bench_decomposition.py``). Each hull is decimated to at most 32
+    vertices, which keeps contacts fast.
+
+    ``preprocess_mode`` is CoACD's: "off" decomposes the cleaned mesh as it is, "auto" or
+    "on" remesh it first (a manifold that CoACD can always cut, but a coarser one).
     """
 
-    threshold: float = 0.08
-    max_convex_hull: int = 16
+    threshold: float = 0.04
+    max_convex_hull: int = 32
     mcts_iterations: int = 60
     preprocess_resolution: int = 50
     decimate: bool = True
     max_ch_vertex: int = 32
     seed: int = 0
+    preprocess_mode: Literal["off", "auto", "on"] = "off"
 
     def key(self) -> str:
-        blob = json.dumps(asdict(self), sort_keys=True).encode()
+        fields = asdict(self)
+        if fields["preprocess_mode"] == "auto":
+            # The mode before this field existed: entries written then keep their key.
+            del fields["preprocess_mode"]
+        blob = json.dumps(fields, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:10]
 
 
@@ -119,6 +136,7 @@ def run_coacd(mesh: PreparedMesh, params: DecompositionParams) -> list[np.ndarra
         decimate=params.decimate,
         max_ch_vertex=params.max_ch_vertex,
         seed=params.seed,
+        preprocess_mode=params.preprocess_mode,
     )
     hulls = solid_hulls([np.asarray(v, dtype=np.float64) for v, _ in parts if len(v) >= 4])
     if not hulls:
@@ -150,6 +168,48 @@ def decompose(
     if not hulls:
         raise MeshError(mesh.name, "every cached convex part is degenerate (flat or a line)")
     return hulls
+
+
+def hull_excess_m(
+    mesh: PreparedMesh, hulls: Sequence[np.ndarray], samples: int = 200_000, seed: int = 0
+) -> np.ndarray:
+    """How far the hulls' outer surface stands outside the mesh, at points spread evenly
+    over it (metres, 0 where a point lies on or inside the mesh).
+
+    Points on a hull face that lie inside another hull are not on the collision surface and
+    are left out. Each point is measured to the nearest of ``samples`` points on the mesh
+    surface, signed by that face's outward normal, so the figures are good to about the
+    sample spacing (0.5 mm for a 10 cm object at the default).
+
+    Args:
+        mesh: the prepared mesh (object frame).
+        hulls: its convex parts, (V_k, 3) in the same frame.
+        samples: points on the mesh surface; as many again are spread over the hulls.
+        seed: seed of both samplings.
+    """
+    import trimesh
+    from scipy.spatial import ConvexHull, cKDTree
+
+    surface = mesh.trimesh()
+    ref, faces = trimesh.sample.sample_surface_even(surface, samples, seed=seed)
+    normals = surface.face_normals[faces]
+    parts = [ConvexHull(h) for h in hulls]
+    area = np.array([c.area for c in parts])
+    counts = np.maximum(1, np.round(samples * area / area.sum()).astype(int))
+    outer = []
+    for k, (c, n) in enumerate(zip(parts, counts, strict=True)):
+        hull = trimesh.Trimesh(c.points, c.simplices)
+        points, _ = trimesh.sample.sample_surface(hull, int(n), seed=seed + k)
+        inside = np.zeros(len(points), dtype=bool)
+        for j, other in enumerate(parts):
+            if j != k:
+                eq = other.equations
+                inside |= (points @ eq[:, :3].T + eq[:, 3] < -1e-6).all(axis=1)
+        outer.append(points[~inside])
+    points = np.concatenate(outer)
+    dist, nearest = cKDTree(ref).query(points)
+    outside = np.einsum("ij,ij->i", points - ref[nearest], normals[nearest]) > 0
+    return np.where(outside, dist, 0.0)
 
 
 def _build_one(source: ObjectSource, params: DecompositionParams, root: Path) -> tuple[str, int, bool]:

@@ -56,6 +56,7 @@ UNRECORDED = "<unrecorded>"
 LATER_FIELDS = {
     "policy_settings.checkpoint_sha256": UNRECORDED,
     "policy_settings.settings.fallback_to_unchecked": False,
+    "task_settings.scene.decomposition.preprocess_mode": "auto",
 }
 
 
