@@ -20,12 +20,12 @@ import time
 
 import numpy as np
 
-from hggd_sim.objects.decompose import DecompositionParams, decompose, hull_excess_m, lookup
+from hggd_sim.objects.decompose import EARLIER_DEFAULTS, DecompositionParams, decompose, hull_excess_m, lookup
 from hggd_sim.objects.prepare import prepare_source
 from hggd_sim.objects.sets import resolve_objects
 
 VARIANTS = {
-    "before": DecompositionParams(threshold=0.08, max_convex_hull=16, preprocess_mode="auto"),
+    "before": EARLIER_DEFAULTS,
     "now": DecompositionParams(),
 }
 

@@ -35,7 +35,7 @@ import multiprocessing
 import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -46,14 +46,14 @@ from hggd_sim.errors import ConfigError, SceneError
 from hggd_sim.labels.scene_labels import SceneLabelConfig, scene_labels
 from hggd_sim.labels.view_labels import ViewLabelConfig, view_labels, write_view_labels
 from hggd_sim.labels.views import ViewSampler, set_camera_pose
-from hggd_sim.objects.decompose import DecompositionParams
+from hggd_sim.objects.decompose import EARLIER_DEFAULTS, DecompositionParams
 
 TEST_OBJECTS = "ycb-test"
 LAYOUTS = ("pile", "packed")
 DONE = "done.json"
 #: The hulls of scenes whose ``scene.json`` does not record them: the defaults until
 #: 2026-12-15, when they bulged up to 10 mm beyond the meshes (see DecompositionParams).
-UNRECORDED_DECOMPOSITION = DecompositionParams(threshold=0.08, max_convex_hull=16, preprocess_mode="auto")
+UNRECORDED_DECOMPOSITION = EARLIER_DEFAULTS
 
 
 @dataclass(frozen=True)
@@ -133,8 +133,6 @@ def scene_seed(seed: int, k: int) -> int:
 def scene_task(spec_objects: str, k: int, decomposition: DecompositionParams | None = None):
     """The task (pile for even k, packed for odd k) with the dataset's objects, and with
     ``decomposition`` if given (else the task's)."""
-    from dataclasses import replace
-
     from hggd_sim.task import load_task
 
     task = load_task(LAYOUTS[k % 2]).with_objects(spec_objects)

@@ -67,6 +67,11 @@ class DecompositionParams:
         return hashlib.sha256(blob).hexdigest()[:10]
 
 
+#: The defaults until 2026-12-15 (their hulls bulged up to 10 mm beyond the meshes): what
+#: datasets that do not record their hulls were made with, and the benchmark's "before".
+EARLIER_DEFAULTS = DecompositionParams(threshold=0.08, max_convex_hull=16, preprocess_mode="auto")
+
+
 def _entry_name(mesh: PreparedMesh, params: DecompositionParams) -> str:
     return f"{mesh.content_hash[:16]}-{params.key()}.npz"
 
