@@ -24,11 +24,14 @@ def test_points_in_each_box_count_and_points_between_the_jaws_do_not():
 
 def test_the_open_fingers_reach_further_out_than_the_pads():
     T = make_T(TOP_DOWN, [0.0, 0.0, 0.0])[None]
-    # 60 mm out along the closing axis, 30 mm behind the pinch point: beside the open
-    # gripper's follower link, well outside the pad (ends 50.5 mm out).
-    point = np.array([[0.0, 0.060, 0.03]])
+    # 60 mm out along the closing axis, 45 mm behind the pinch point: in the open gripper's
+    # follower link near its top, well outside the pad (ends 50.5 mm out).
+    point = np.array([[0.0, 0.060, 0.045]])
     assert gripper_box_point_counts(T, 0.085, point)[0] == 1
     assert gripper_box_point_counts(T, 0.02, point)[0] == 0  # closed, the links are inside
+    # 65 mm out beside the fingertips (10 mm behind the pinch point): the follower is at most
+    # 57 mm out there; a single box around the whole link counted this point.
+    assert gripper_box_point_counts(T, 0.085, np.array([[0.0, 0.065, 0.010]]))[0] == 0
 
 
 def test_matches_a_brute_force_count():

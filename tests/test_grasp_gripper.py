@@ -116,3 +116,28 @@ def test_boxes_cover_the_simulated_2f85_over_its_stroke():
             axis=-1,
         ).any(axis=1)
         assert inside.all(), f"ctrl {ctrl}: {np.count_nonzero(~inside)} vertices outside"
+
+
+def test_the_follower_boxes_follow_the_link():
+    # The follower is three boxes along the approach: together they hold at most 15 % more
+    # than the link's hull (one box around it held 72 % more), and beside the fingertips,
+    # where the link is narrow, they reach no more than 1.5 mm past it.
+    from scipy.spatial import ConvexHull
+
+    mujoco, model, data = _simulated_gripper()
+    for ctrl in (0.0, 255.0):
+        mujoco.mj_resetData(model, data)
+        data.ctrl[0] = ctrl
+        for _ in range(1500):
+            mujoco.mj_step(model, data)
+        verts = _collision_vertices_in_grasp(mujoco, model, data)
+        link = verts["right_follower"]
+        gap = verts["right_pad"][:, 1].min() - verts["left_pad"][:, 1].max()
+        boxes = gripper_boxes(gap)
+        pick = [i for i, name in enumerate(BOX_NAMES) if name.startswith("right_follower")]
+        assert len(pick) == 3
+        volume = np.prod(boxes.upper[pick] - boxes.lower[pick], axis=1).sum()
+        assert volume <= 1.15 * ConvexHull(link).volume
+        tip = BOX_NAMES.index("right_follower_tip")
+        beside = link[link[:, 0] >= boxes.lower[tip, 0]]
+        assert boxes.upper[tip, 1] <= beside[:, 1].max() + 1.5e-3

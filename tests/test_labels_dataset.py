@@ -121,6 +121,20 @@ def test_dataset_files_resume_and_eval_offline(tmp_path, monkeypatch, capsys):
     result = json.loads(capsys.readouterr().out)
     assert {"cr", "cfr", "as"} <= set(result) and result["views"] == 4
     assert 0.0 <= result["cfr"] <= 1.0 and 0.0 <= result["as"] <= 1.0
+    # Scenes labelled against another gripper model are refused too (the card says nothing of it).
+    meta_path = out / "scenes" / "00000" / "scene.json"
+    meta = json.loads(meta_path.read_text())
+    assert meta["gripper"] == ds.GRIPPER_DIGEST
+    meta.pop("gripper")
+    meta_path.write_text(json.dumps(meta))
+    (out / "scenes" / "00001" / ds.DONE).unlink()
+    with pytest.raises(ConfigError, match="00000/scene.json.*gripper.*one follower box"):
+        ds.generate_dataset(spec, out, progress=False)
+    assert calls == [1]
+    # eval-offline still judges such a split, and says which gripper its labels were made with.
+    assert result["labels_gripper"] == result["gripper"] == ds.GRIPPER_DIGEST
+    assert main(["eval-offline", "--data", str(out), "--split", "train", "--policy", "random"]) == 0
+    assert f"labels were made with gripper model {ds.UNRECORDED_GRIPPER}" in capsys.readouterr().out
 
 
 def test_a_scene_that_cannot_be_built_is_recorded_and_the_run_goes_on(tmp_path, monkeypatch):

@@ -32,6 +32,9 @@ def test_parameters_and_seed_are_part_of_the_key(box_object, tmp_path, monkeypat
     monkeypatch.setattr(og, "SAMPLER_VERSION", og.SAMPLER_VERSION + 1)
     assert og.entry_name(box_object, SMALL, 0) != a  # a newer sampler never reads old entries
     monkeypatch.undo()
+    monkeypatch.setattr(og, "GRIPPER_DIGEST", "another-gripper")
+    assert og.entry_name(box_object, SMALL, 0) != a  # nor does another gripper model
+    monkeypatch.undo()
     assert og.entry_name(box_object, AntipodalConfig(n_surface_points=121, n_approach=4), 0) != a
     og.object_grasps(box_object, SMALL, 0, tmp_path)
     og.object_grasps(box_object, SMALL, 1, tmp_path)

@@ -296,6 +296,25 @@ def test_a_run_made_before_the_preprocess_mode_was_recorded_resumes_only_with_au
     assert err.value.field == "task_settings.scene.decomposition.preprocess_mode"
 
 
+def test_a_run_made_with_other_gripper_boxes_is_not_resumed(tmp_path):
+    from hggd_sim.detectors.registry import load_policy
+    from hggd_sim.grasp.gripper import GEOMETRY_DIGEST
+    from hggd_sim.protocol.runner import run_config
+    from hggd_sim.task import load_task
+
+    out = tmp_path / "run"
+    config = run_config(load_task("pile"), load_policy("random"), 0)
+    assert config.task_settings["gripper"] == GEOMETRY_DIGEST
+    RunStore.open(out, config).close()
+    RunStore.open(out, config).close()  # the same gripper: resumes
+    stored = json.loads((out / "config.json").read_text())
+    del stored["task_settings"]["gripper"]  # as written before the field existed
+    (out / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(RunConfigMismatch, match="stored 'one follower box") as err:
+        RunStore.open(out, config)
+    assert err.value.field == "task_settings.gripper"
+
+
 def test_a_run_made_under_older_episode_rules_is_not_resumed(tmp_path):
     out = tmp_path / "run"
     RunStore.open(out, CONFIG).close()

@@ -72,7 +72,11 @@ def gripper_box_point_counts(
 
 
 #: The boxes of :func:`occluded_finger_points`: the fingers, where HGGD's misses collide.
-FINGER_BOXES = ("right_pad", "right_follower", "left_pad", "left_follower")
+FINGER_BOXES = tuple(
+    f"{side}_{part}"
+    for side in ("right", "left")
+    for part in ("pad", "follower_top", "follower_mid", "follower_tip")
+)
 
 
 def occluded_finger_points(

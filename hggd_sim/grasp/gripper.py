@@ -10,7 +10,10 @@ off, the actuator driven to 9 settings from ctrl 0 to 255 and stepped to rest; f
 convex hull of every collision geom (MuJoCo collides meshes through their hulls) was
 expressed in the ``base`` body frame and its axis-aligned bounds taken, the linkage meshes
 split at the palm-face plane (base z = 90 mm) so that the diagonal spring link does not
-fill the space in front of the palm. The resulting table is :data:`_LINK_TABLE_MM`;
+fill the space in front of the palm. The resulting table is :data:`_LINK_TABLE_MM`. The
+follower link (the pad's parent, rigid with it) is three boxes stacked along the approach
+(:data:`_FOLLOWER_SLABS_MM`): one box around it was 22.7 cm^3 against its hull's 13.2, and
+reached 74 mm from the axis beside the fingertips, where the link is 57 mm out at most;
 ``tests/test_grasp_gripper.py`` repeats the measurement and checks that every collision
 vertex of the model lies inside these boxes and that the pads match within a millimetre.
 Measured facts (stack-notes.md agrees): pads 22 x 37.5 x 8 mm; 85.2 mm between the pad
@@ -62,14 +65,47 @@ _LINK_TABLE_MM = np.array(
 )
 _PALM_PLANE_MM = 90.0
 _LINK_BACK_Z_LO_MM = 44.9
+# The follower (the pad's parent body, moving with it) relative to the pad, as three slabs
+# along the approach: (part, z lo, z hi from the fingertip, y lo, y hi from the pad's inner
+# face, half x), millimetres; y hi None is the table's follower column (the top slab holds
+# the link's outermost point). Bounds of its collision vertices over the stroke (the pad
+# tilts by up to 1.6 degrees, so they move by up to 1 mm).
+_FOLLOWER_SLABS_MM = (
+    ("follower_top", -57.0, -40.2, 1.6, None, 7.5),
+    ("follower_mid", -40.2, -23.3, 1.6, 16.6, 7.5),
+    ("follower_tip", -23.3, -6.4, 6.6, 14.3, 7.0),
+)
 # Half-widths along base x (grasp z), millimetres.
-_HALF_X_MM = {"pad": 11.0, "follower": 7.5, "spring": 17.6, "coupler": 13.5, "linkage": 19.5}
-# The follower (the pad's parent body, moving with it) relative to the pad: y lo from the
-# pad's inner face, z from the fingertip, millimetres (y hi is in the table).
-_FOLLOWER_Y_LO_MM = 1.6
-_FOLLOWER_Z_MM = (-57.0, -6.4)
+_HALF_X_MM = {"pad": 11.0, "spring": 17.6, "coupler": 13.5, "linkage": 19.5}
+_HALF_X_MM.update({part: hx for part, *_, hx in _FOLLOWER_SLABS_MM})
 # The palm (base + base_mount hulls) as three tiers: (z lo, z hi, half x, half y), mm.
 _PALM_TIERS_MM = ((-10.8, 60.0, 37.5, 42.4), (60.0, 80.0, 24.1, 41.4), (80.0, 90.0, 14.7, 27.2))
+
+
+def _geometry_digest() -> str:
+    """A hash of every number the boxes are made from (caches of grasps checked against them
+    key on it, so a change to the gripper model never reads their old entries)."""
+    import hashlib
+    import json
+
+    numbers = {
+        "table": _LINK_TABLE_MM.tolist(),
+        "follower": _FOLLOWER_SLABS_MM,
+        "half_x": sorted(_HALF_X_MM.items()),
+        "palm": _PALM_TIERS_MM,
+        "planes": (_PALM_PLANE_MM, _LINK_BACK_Z_LO_MM),
+        "pad": PAD_SIZE_M,
+        "gap": MODEL_MAX_GAP_M,
+    }
+    return hashlib.sha256(json.dumps(numbers, sort_keys=True).encode()).hexdigest()[:12]
+
+
+#: Digest of the gripper geometry (:func:`_geometry_digest`).
+GEOMETRY_DIGEST = _geometry_digest()
+#: What stands for the gripper model of labels and runs made before it was recorded: one
+#: box around each follower link (until 2026-12-15).
+EARLIER_GEOMETRY = "one follower box (before 2026-12-15)"
+
 
 #: Box names, in the order of :attr:`GripperBoxes.center`. "right" is grasp +y.
 BOX_NAMES = (
@@ -79,7 +115,9 @@ BOX_NAMES = (
     *(
         f"{side}_{part}"
         for side in ("right", "left")
-        for part in ("pad", "follower", "spring_link", "coupler", "linkage_back")
+        for part in (
+            "pad", "follower_top", "follower_mid", "follower_tip", "spring_link", "coupler", "linkage_back"
+        )
     ),
 )
 #: Indices of the two pads in :data:`BOX_NAMES`.
@@ -152,12 +190,9 @@ def gripper_boxes(width_m: np.ndarray | float) -> GripperBoxes:
     # Right finger, base frame, mm: (z lo, z hi, y lo, y hi, half x).
     finger = (
         (tip - PAD_SIZE_M[0] * 1000.0, tip, half_w, half_w + PAD_SIZE_M[1] * 1000.0, "pad"),
-        (
-            tip + _FOLLOWER_Z_MM[0],
-            tip + _FOLLOWER_Z_MM[1],
-            half_w + _FOLLOWER_Y_LO_MM,
-            half_w + row[..., 10],
-            "follower",
+        *(
+            (tip + z_lo, tip + z_hi, half_w + y_lo, half_w + (row[..., 10] if y_hi is None else y_hi), part)
+            for part, z_lo, z_hi, y_lo, y_hi, _ in _FOLLOWER_SLABS_MM
         ),
         (_PALM_PLANE_MM, row[..., 4], row[..., 2], row[..., 3], "spring"),
         (_PALM_PLANE_MM, row[..., 7], row[..., 5], row[..., 6], "coupler"),

@@ -43,6 +43,8 @@ import numpy as np
 
 from hggd_sim.config import from_table
 from hggd_sim.errors import ConfigError, SceneError
+from hggd_sim.grasp.gripper import EARLIER_GEOMETRY
+from hggd_sim.grasp.gripper import GEOMETRY_DIGEST as GRIPPER_DIGEST
 from hggd_sim.labels.scene_labels import SceneLabelConfig, scene_labels
 from hggd_sim.labels.view_labels import ViewLabelConfig, view_labels, write_view_labels
 from hggd_sim.labels.views import ViewSampler, set_camera_pose
@@ -194,6 +196,7 @@ def generate_scene(spec: DatasetSpec, k: int, out: Path) -> dict:
         dataset_seed=spec.seed,
         objects_spec=spec.objects,
         decomposition=asdict(task.scene.decomposition),
+        gripper=GRIPPER_DIGEST,
         n_scene_labels=len(labels),
         view_labels=view_counts,
     )
@@ -232,6 +235,7 @@ def generate_dataset(spec: DatasetSpec, out: Path, workers: int = 1, progress: b
     spec.validate()
     out = Path(out)
     _check_same_spec(out / "dataset.json", spec)
+    _check_same_gripper(out, spec)
     (out / "scenes").mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     todo = [k for k in range(spec.scenes) if not is_done(out / "scenes" / scene_id(k))]
@@ -276,6 +280,27 @@ def _check_same_spec(card_path: Path, spec: DatasetSpec) -> None:
             f"stored {lookup_dotted(stored, diffs[0])!r}, requested {lookup_dotted(wanted, diffs[0])!r}; "
             "a dataset resumes only with the same spec (except --scenes): use another --out folder",
         )
+
+
+#: The ``gripper`` of a scene labelled before scene.json recorded it (one box per follower).
+UNRECORDED_GRIPPER = EARLIER_GEOMETRY
+
+
+def _check_same_gripper(out: Path, spec: DatasetSpec) -> None:
+    """Refuse to resume a dataset whose finished scenes were labelled against another gripper
+    model (their collision-free labels would not be those of the scenes still to make)."""
+    for k in range(spec.scenes):
+        path = out / "scenes" / scene_id(k) / "scene.json"
+        if not (is_done(path.parent) and path.is_file()):
+            continue
+        stored = json.loads(path.read_text()).get("gripper", UNRECORDED_GRIPPER)
+        if stored != GRIPPER_DIGEST:
+            raise ConfigError(
+                str(path),
+                "gripper",
+                f"labelled with gripper model {stored!r}, this version has {GRIPPER_DIGEST!r}; "
+                "a dataset resumes only with the same gripper boxes: use another --out folder",
+            )
 
 
 def dataset_card(spec: DatasetSpec, out: Path, elapsed_s: float) -> dict:

@@ -23,7 +23,8 @@ import mujoco
 import numpy as np
 
 from hggd_sim.errors import HggdSimError
-from hggd_sim.labels.dataset import recorded_decomposition, scene_dirs, scene_task
+from hggd_sim.grasp.gripper import GEOMETRY_DIGEST as GRIPPER_DIGEST
+from hggd_sim.labels.dataset import UNRECORDED_GRIPPER, recorded_decomposition, scene_dirs, scene_task
 from hggd_sim.labels.metrics import (
     OfflineMetrics,
     PredictionJudgement,
@@ -55,6 +56,9 @@ class OfflineReport:
         data: the dataset folder, as given.
         split: the split evaluated.
         seed: the seed of the detector's rng.
+        labels_gripper: the gripper model(s) the split's labels were made with (their
+            scene.json ``gripper``, comma-joined); CFR is always judged with this version's
+            (``GRIPPER_DIGEST``), CR against the labels as stored.
     """
 
     metrics: OfflineMetrics
@@ -66,6 +70,7 @@ class OfflineReport:
     data: str = ""
     split: str = ""
     seed: int = 0
+    labels_gripper: str = GRIPPER_DIGEST
 
     def to_json(self) -> dict:
         """``cr``, ``cfr``, ``as``, ``n_labels``, ``n_predictions``, ``views``, ``curves`` (a list
@@ -75,6 +80,7 @@ class OfflineReport:
         out["curves"] = [{"k": k, **m.to_json()} for k, m in zip(self.ks, self.curves, strict=True)]
         out.update(policy=self.policy, privileged=self.privileged, data=self.data, split=self.split)
         out["seed"] = self.seed
+        out.update(gripper=GRIPPER_DIGEST, labels_gripper=self.labels_gripper)
         return out
 
 
@@ -121,9 +127,12 @@ def evaluate_offline(
     if not dirs:
         raise HggdSimError(f"{data_dir}: no finished scenes in split '{split}'")
     judgements: list[PredictionJudgement] = []
+    grippers: set[str] = set()
     for scene_dir in dirs:
         scene = restore_scene(scene_dir)
-        k = int(json.loads((scene_dir / "scene.json").read_text())["index"])
+        meta = json.loads((scene_dir / "scene.json").read_text())
+        k = int(meta["index"])
+        grippers.add(str(meta.get("gripper", UNRECORDED_GRIPPER)))
         geometry = SceneGeometry.from_scene(scene)
         if detector.privileged:
             detector.bind_scene(scene)
@@ -144,4 +153,5 @@ def evaluate_offline(
         data=str(data_dir),
         split=split,
         seed=seed,
+        labels_gripper=",".join(sorted(grippers)),
     )

@@ -7,8 +7,9 @@ The sampler is seeded from ``SeedSequence([sample_seed, <mesh hash>])``, so the 
 a function of (mesh, hulls, config, seed) alone and a cache hit equals a miss.
 
 Cache entries live under ``<cache_root()>/object_grasps/`` (or an explicit folder), named
-``<mesh hash[:16]>-<key>.npz`` where ``key`` hashes the hulls, every sampling parameter and
-the seed, so a stale entry is never used. An entry holds
+``<mesh hash[:16]>-<key>.npz`` where ``key`` hashes the hulls, every sampling parameter, the
+seed and the gripper geometry (:data:`hggd_sim.grasp.gripper.GEOMETRY_DIGEST`), so a stale
+entry is never used. An entry holds
 
 * ``T_object_grasp``: (N, 4, 4) float32, grasp frames in the object frame, metres
   (re-orthonormalised in float64 when read);
@@ -33,6 +34,7 @@ import numpy as np
 from hggd_sim.atomic import atomic_savez
 from hggd_sim.grasp.antipodal import SAMPLER_VERSION, AntipodalConfig, sample_antipodal_grasps
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import GEOMETRY_DIGEST as GRIPPER_DIGEST
 from hggd_sim.grasp.hulls import HullSet
 from hggd_sim.paths import cache_root
 
@@ -62,6 +64,7 @@ def entry_name(obj: SimObject, config: AntipodalConfig, sample_seed: int) -> str
         "config": asdict(config),
         "seed": int(sample_seed),
         "sampler": SAMPLER_VERSION,
+        "gripper": GRIPPER_DIGEST,
     }
     blob = json.dumps(key, sort_keys=True).encode()
     return f"{obj.mesh.content_hash[:16]}-{hashlib.sha256(blob).hexdigest()[:12]}.npz"

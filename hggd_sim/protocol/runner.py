@@ -33,8 +33,14 @@ class RunRequest:
 
 
 def run_config(task: TaskSpec, policy: PolicySpec, seed: int) -> RunConfig:
+    """The run's config; its task settings also name the gripper model every collision test
+    uses (``gripper``, :data:`hggd_sim.grasp.gripper.GEOMETRY_DIGEST`), which is code, not a
+    setting, so that a run made with other gripper boxes is not resumed."""
+    from hggd_sim.grasp.gripper import GEOMETRY_DIGEST
+
     settings = to_table(task)
     settings.pop("source", None)
+    settings["gripper"] = GEOMETRY_DIGEST
     return RunConfig(
         task=task.name,
         policy=policy.name,

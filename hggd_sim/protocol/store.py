@@ -29,6 +29,7 @@ import numpy as np
 from hggd_sim.atomic import TMP_SUFFIX, atomic_write_bytes, atomic_write_text
 from hggd_sim.config import differing_fields, lookup_dotted
 from hggd_sim.errors import ConfigError, HggdSimError
+from hggd_sim.grasp.gripper import EARLIER_GEOMETRY
 from hggd_sim.protocol.metrics import Summary, check_consistent, summarize
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord, RecordError
 
@@ -57,6 +58,8 @@ LATER_FIELDS = {
     "policy_settings.checkpoint_sha256": UNRECORDED,
     "policy_settings.settings.fallback_to_unchecked": False,
     "task_settings.scene.decomposition.preprocess_mode": "auto",
+    # Runs made before the gripper model was recorded used one box per follower link.
+    "task_settings.gripper": EARLIER_GEOMETRY,
 }
 
 

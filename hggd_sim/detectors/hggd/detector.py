@@ -79,7 +79,7 @@ class HggdSettings:
             box (pads and follower links), fully open or at the returned opening; the
             opening is chosen as for ``occlusion_band_m``, and with it. Off by default.
             ``policies/hggd-clear.toml`` sets 5 mm and a 15 mm band: on the 160 test views
-            CFR 0.800 -> 0.938, CR 0.614 -> 0.546, AS 0.519 -> 0.523.
+            CFR 0.808 -> 0.939, CR 0.626 -> 0.560, AS 0.517 -> 0.522.
         fallback_to_unchecked: when ``occlusion_band_m`` and ``finger_clearance_m`` leave
             no grasp, return the grasps that passed the other checks (at their opening of
             predicted width + ``width_margin_m``) rather than none, so that an episode does
