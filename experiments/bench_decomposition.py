@@ -4,8 +4,10 @@ The simulation collides with the hulls while the camera renders the mesh, so a h
 bulges out of the mesh is geometry that no detector can see. For every object of a set and
 for two CoACD settings (the defaults before and now, :class:`DecompositionParams`) it
 prints the hull count and how far the hulls' outer surface stands outside the mesh
-(:func:`hull_excess_m`: 90th and 99th percentile and maximum, millimetres), and, for the
-cups, the foot ring's radius in the hulls against the mesh's (the 2F-85 opens 85.2 mm).
+(:func:`hull_excess_m`: 90th and 99th percentile and maximum, millimetres), the other
+direction, how far the mesh stands outside every hull (:func:`mesh_outside_hulls_m`,
+"in" median and maximum: the object is smaller in the physics there), and, for the cups,
+the foot ring's radius in the hulls against the mesh's (the 2F-85 opens 85.2 mm).
 
 Decompositions come from the cache; a missing one is computed (CoACD, 20-80 s an object)
 and its time printed.
@@ -20,7 +22,14 @@ import time
 
 import numpy as np
 
-from hggd_sim.objects.decompose import EARLIER_DEFAULTS, DecompositionParams, decompose, hull_excess_m, lookup
+from hggd_sim.objects.decompose import (
+    EARLIER_DEFAULTS,
+    DecompositionParams,
+    decompose,
+    hull_excess_m,
+    lookup,
+    mesh_outside_hulls_m,
+)
 from hggd_sim.objects.prepare import prepare_source
 from hggd_sim.objects.sets import resolve_objects
 
@@ -43,8 +52,8 @@ def main() -> None:
     parser.add_argument("--set", default="ycb-test", help="object-set spec")
     args = parser.parse_args()
 
-    columns = ("hulls", "p90 mm", "p99 mm", "max mm", "foot r mm", "coacd s")
-    widths = (5, 7, 7, 7, 10, 8)
+    columns = ("hulls", "p90 mm", "p99 mm", "max mm", "in p50", "in max", "foot r mm", "coacd s")
+    widths = (5, 7, 7, 7, 6, 6, 10, 8)
     header = " ".join(f"{c:>{w}s}" for c, w in zip(columns, widths, strict=True))
     print(f"{'object':24s} {'variant':7s} {header}")
     summary: dict[str, list[float]] = {name: [] for name in VARIANTS}
@@ -56,6 +65,7 @@ def main() -> None:
             hulls = decompose(mesh, params)
             seconds = "cached" if cached else f"{time.perf_counter() - t:.1f}"
             excess = 1000 * hull_excess_m(mesh, hulls)
+            inward = 1000 * mesh_outside_hulls_m(mesh, hulls)
             summary[name].append(float(excess.max()))
             foot = ""
             if "cups" in mesh.name:
@@ -64,7 +74,8 @@ def main() -> None:
                 foot = f"{hull_r:5.1f}/{foot_radius_mm(mesh.vertices, bounds):4.1f}"
             print(
                 f"{mesh.name:24s} {name:7s} {len(hulls):5d} {np.percentile(excess, 90):7.1f} "
-                f"{np.percentile(excess, 99):7.1f} {excess.max():7.1f} {foot:>10s} {seconds:>8s}",
+                f"{np.percentile(excess, 99):7.1f} {excess.max():7.1f} {np.median(inward):6.1f} "
+                f"{inward.max():6.1f} {foot:>10s} {seconds:>8s}",
                 flush=True,
             )
     print("\nfoot r: hulls/mesh. Median over objects of the largest excess (mm):")

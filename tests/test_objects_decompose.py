@@ -7,7 +7,13 @@ import pytest
 import trimesh
 
 from hggd_sim.objects import decompose
-from hggd_sim.objects.decompose import DecompositionParams, build_cache, hull_excess_m, lookup
+from hggd_sim.objects.decompose import (
+    DecompositionParams,
+    build_cache,
+    hull_excess_m,
+    lookup,
+    mesh_outside_hulls_m,
+)
 from hggd_sim.objects.prepare import prepare_mesh
 from hggd_sim.objects.source import ObjectSource
 
@@ -63,6 +69,20 @@ def test_hull_excess_measures_how_far_the_hulls_stand_outside_the_mesh(tmp_path)
     assert np.percentile(parts, 99) < 1e-3 and parts.max() < 0.5 * single.max()
     box = prepare_mesh(trimesh.creation.box((0.05, 0.04, 0.03)), "b", "b", "t")
     assert hull_excess_m(box, [box.vertices], samples=20_000).max() < 1e-6
+
+
+def test_mesh_outside_hulls_measures_where_the_hulls_cut_inside_the_mesh():
+    # A 40 mm cube in a 36 mm cube's hull: the faces stand 2 mm outside it, the corners
+    # sqrt(3) x 2 = 3.5 mm; the cube in its own hull stands nowhere outside.
+    box = prepare_mesh(trimesh.creation.box((0.04, 0.04, 0.04)), "b", "b", "t")
+    inner = trimesh.creation.box((0.036, 0.036, 0.036)).vertices
+    out = mesh_outside_hulls_m(box, [inner], samples=50_000)
+    assert np.median(out) == pytest.approx(0.002, abs=3e-4)
+    assert out.max() == pytest.approx(0.0035, abs=6e-4)
+    assert mesh_outside_hulls_m(box, [box.vertices], samples=20_000).max() == 0.0
+    # Hulls that stand outside the mesh do not count in this direction.
+    outer = trimesh.creation.box((0.05, 0.05, 0.05)).vertices
+    assert mesh_outside_hulls_m(box, [outer], samples=20_000).max() == 0.0
 
 
 def test_corrupt_entry_is_a_miss_not_a_crash(tmp_path):

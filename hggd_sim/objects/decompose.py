@@ -193,11 +193,46 @@ def hull_excess_m(
         seed: seed of both samplings.
     """
     import trimesh
-    from scipy.spatial import ConvexHull, cKDTree
+    from scipy.spatial import cKDTree
 
     surface = mesh.trimesh()
     ref, faces = trimesh.sample.sample_surface_even(surface, samples, seed=seed)
     normals = surface.face_normals[faces]
+    points, _ = _outer_hull_points(hulls, samples, seed)
+    dist, nearest = cKDTree(ref).query(points)
+    outside = np.einsum("ij,ij->i", points - ref[nearest], normals[nearest]) > 0
+    return np.where(outside, dist, 0.0)
+
+
+def mesh_outside_hulls_m(
+    mesh: PreparedMesh, hulls: Sequence[np.ndarray], samples: int = 200_000, seed: int = 0
+) -> np.ndarray:
+    """The other direction of :func:`hull_excess_m`: how far the mesh surface stands outside
+    every hull, at points spread evenly over it (metres, 0 where a point lies in some hull).
+
+    Where it is positive the object is smaller in the physics than the camera shows it (CoACD
+    caps each hull's vertices, so a round object's few hulls cut inside its mesh). Each
+    point outside all hulls is measured to the nearest of ``samples`` points on the hulls'
+    outer surface, so the figures are good to about the sample spacing.
+    """
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    ref, _ = trimesh.sample.sample_surface_even(mesh.trimesh(), samples, seed=seed)
+    points, parts = _outer_hull_points(hulls, samples, seed)
+    inside = np.zeros(len(ref), dtype=bool)
+    for c in parts:
+        inside |= (ref @ c.equations[:, :3].T + c.equations[:, 3] <= 1e-6).all(axis=1)
+    dist, _ = cKDTree(points).query(ref)
+    return np.where(inside, 0.0, dist)
+
+
+def _outer_hull_points(hulls: Sequence[np.ndarray], samples: int, seed: int):
+    """About ``samples`` points spread over the hulls' faces by area, less those inside
+    another hull (not on the collision surface); also the hulls (scipy ``ConvexHull``)."""
+    import trimesh
+    from scipy.spatial import ConvexHull
+
     parts = [ConvexHull(h) for h in hulls]
     area = np.array([c.area for c in parts])
     counts = np.maximum(1, np.round(samples * area / area.sum()).astype(int))
@@ -211,10 +246,7 @@ def hull_excess_m(
                 eq = other.equations
                 inside |= (points @ eq[:, :3].T + eq[:, 3] < -1e-6).all(axis=1)
         outer.append(points[~inside])
-    points = np.concatenate(outer)
-    dist, nearest = cKDTree(ref).query(points)
-    outside = np.einsum("ij,ij->i", points - ref[nearest], normals[nearest]) > 0
-    return np.where(outside, dist, 0.0)
+    return np.concatenate(outer), parts
 
 
 def _build_one(source: ObjectSource, params: DecompositionParams, root: Path) -> tuple[str, int, bool]:
