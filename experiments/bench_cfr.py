@@ -28,9 +28,8 @@ from hggd_sim.detectors.registry import load_policy, make_detector
 from hggd_sim.grasp.collision import gripper_hull_collisions
 from hggd_sim.grasp.gripper import BOX_NAMES, MAX_WIDTH_M, GripperBoxes, gripper_boxes
 from hggd_sim.labels.dataset import scene_dirs
-from hggd_sim.labels.evaluate import read_observation, restore_scene
+from hggd_sim.labels.evaluate import restore_scene, scene_views
 from hggd_sim.labels.metrics import SceneGeometry, collision_free
-from hggd_sim.labels.views import set_camera_pose
 from hggd_sim.scene import names
 from hggd_sim.transforms import invert
 
@@ -44,7 +43,8 @@ def part(name: str) -> str:
     """'right_follower_tip' -> 'follower'; palms stay 'palm'."""
     if name.startswith("palm"):
         return "palm"
-    return name.split("_", 1)[1].split("_")[0] if "follower" in name else name.split("_", 1)[1]
+    rest = name.split("_", 1)[1]  # drop the side
+    return "follower" if rest.startswith("follower") else rest
 
 
 def shrunk(boxes: GripperBoxes, by_m: float) -> GripperBoxes:
@@ -98,10 +98,8 @@ def main() -> None:
         hulls_eq = [
             ConvexHull(h).equations for i in scene.active_indices() for h in scene.object_hulls_world(i)
         ]
-        for j, view_dir in enumerate(sorted(scene_dir.glob("view_*"))):
-            obs = read_observation(view_dir)
-            set_camera_pose(scene.model, scene.data, obs.T_world_camera)
-            pred = detector.detect(obs, np.random.default_rng(np.random.SeedSequence([0, k, j])))
+        for _, obs, rng in scene_views(scene_dir, scene, k):
+            pred = detector.detect(obs, rng)
             n_views += 1
             if len(pred) == 0:
                 continue

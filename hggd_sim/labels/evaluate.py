@@ -115,6 +115,15 @@ def restore_scene(scene_dir: Path):
     return scene
 
 
+def scene_views(scene_dir: Path, scene, k: int, seed: int = 0):
+    """Each view of a restored scene, in order: (view folder, observation, the detector's rng
+    ``SeedSequence([seed, k, j])``), with the scene's camera moved to the view first."""
+    for j, view_dir in enumerate(sorted(scene_dir.glob("view_*"))):
+        obs = read_observation(view_dir)
+        set_camera_pose(scene.model, scene.data, obs.T_world_camera)
+        yield view_dir, obs, np.random.default_rng(np.random.SeedSequence([seed, k, j]))
+
+
 def evaluate_offline(
     data_dir: Path, split: str, policy_name: str, seed: int = 0, ks: tuple[int, ...] = CURVE_KS
 ) -> OfflineReport:
@@ -136,11 +145,8 @@ def evaluate_offline(
         geometry = SceneGeometry.from_scene(scene)
         if detector.privileged:
             detector.bind_scene(scene)
-        for j, view_dir in enumerate(sorted(scene_dir.glob("view_*"))):
-            obs = read_observation(view_dir)
-            set_camera_pose(scene.model, scene.data, obs.T_world_camera)
+        for view_dir, obs, rng in scene_views(scene_dir, scene, k, seed):
             labels = read_view_labels(view_dir / "labels.npz").decode(obs.K, obs.T_world_camera, obs.depth_m)
-            rng = np.random.default_rng(np.random.SeedSequence([seed, k, j]))
             predictions = detector.detect(obs, rng)
             judgements.append(judge(labels, predictions, geometry))
     return OfflineReport(
