@@ -9,9 +9,11 @@ call. Variants, each a change the issue asks to measure:
 * ``fp32``: float32 throughout, NMG as trained (batch norm, Conv1d);
 * ``bf16``: bfloat16 autocast with channels-last images;
 * ``bf16+fused``: bf16, and NMG with its batch norms folded into plain GEMMs
-  (:class:`hggd_sim.detectors.hggd.nmg.FusedNMG`), the default;
-* ``clear``: ``bf16+fused`` with the ``hggd-clear`` policy's finger checks (5 mm
-  clearance, 1.5 cm occluded band; ``policies/hggd-clear.toml``).
+  (:class:`hggd_sim.detectors.hggd.nmg.FusedNMG`), with the paper's post-processing only
+  (the ``hggd-paper`` policy);
+* any other name is a policy (``policies/<name>.toml`` or a path), with its own settings:
+  by default ``hggd-clear`` (finger checks) and ``hggd`` (finger checks and moved grasps),
+  the policy whose latency the target is for.
 
 Prints a table of median milliseconds per stage and in all; target: median <= 150 ms.
 """
@@ -22,6 +24,7 @@ import argparse
 import os
 import statistics
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -47,7 +50,7 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=6)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--variants", default="fp32,bf16,bf16+fused,clear")
+    parser.add_argument("--variants", default="fp32,bf16,bf16+fused,hggd-clear,hggd")
     args = parser.parse_args()
 
     task = load_task("pile").with_objects(args.objects)
@@ -62,7 +65,6 @@ def main() -> None:
         "fp32": replace(base, bf16=False, fused_nmg=False),
         "bf16": replace(base, bf16=True, fused_nmg=False),
         "bf16+fused": replace(base, bf16=True, fused_nmg=True),
-        "clear": replace(load_policy("hggd-clear").settings, checkpoint=args.checkpoint),
     }
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.scenes} pile scenes "
@@ -72,6 +74,8 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     for name in args.variants.split(","):
+        if name not in variants:  # a policy: its settings, with --checkpoint
+            variants[name] = replace(load_policy(name).settings, checkpoint=args.checkpoint)
         detector = HggdDetector(variants[name])
         totals, stages, counts = [], {s: [] for s in STAGES}, []
         for i, obs in enumerate(observations):
@@ -83,7 +87,8 @@ def main() -> None:
                 for s in STAGES:
                     stages[s].append(d.stage_s.get(s, 0.0))
         cells = "".join(f"{1000 * statistics.median(stages[s]):>11.1f}" for s in STAGES)
-        print(f"{name:<12}{cells}{1000 * statistics.median(totals):>9.1f}{statistics.median(counts):>8.0f}")
+        total, grasps = 1000 * statistics.median(totals), statistics.median(counts)
+        print(f"{Path(name).stem:<12}{cells}{total:>9.1f}{grasps:>8.0f}")
     print("median ms per call; target: total <= 150 ms at 640x360 on this CPU")
 
 

@@ -15,6 +15,7 @@ from hggd_sim.detectors.filters import (
     lift_to_clear_table,
     lowest_fingertip_z,
     table_free,
+    table_height_m,
 )
 from hggd_sim.grasp.gripper import PAD_SIZE_M, fingertip_x_m
 from hggd_sim.transforms import make_T
@@ -106,6 +107,31 @@ def test_table_free_checks_the_whole_gripper_open_and_at_width():
     # Upright at 3 cm clears the table; at 1 cm the pads dip under it; tilted 60 degrees about
     # the approach, the open fingers' outer links (74 mm out) reach below.
     np.testing.assert_array_equal(table_free(T, 0.03, limits), [True, False, False])
+
+
+def test_table_height_is_the_lowest_box_point_and_moves_with_the_grasp():
+    from hggd_sim.grasp.collision import gripper_hull_collisions
+    from hggd_sim.grasp.gripper import MAX_WIDTH_M, gripper_boxes
+
+    limits = ExecutionLimits()
+    T = _grasp(TOP_DOWN, [0, 0, limits.table_top_z + 0.03])
+    # Straight down, the lowest point is the lowest box corner along the approach (-x).
+    both = (gripper_boxes(0.03), gripper_boxes(MAX_WIDTH_M))
+    reach = max((b.center[:, 0] + b.half_extent[:, 0]).max() for b in both)
+    assert table_height_m(T, 0.03, limits)[0] == pytest.approx(0.03 - reach)
+    # Random poses: the sign agrees with the exact box-table test, and a move by d adds d_z.
+    rng = np.random.default_rng(1)
+    R = Rotation.random(200, random_state=1).as_matrix()
+    z = limits.table_top_z + rng.uniform(0, 0.12, 200)
+    T = np.concatenate([_grasp(r, [0, 0, zz]) for r, zz in zip(R, z)])
+    height = table_height_m(T, 0.05, limits)
+    hits = gripper_hull_collisions(T, 0.05, [], limits.table_top_z).hits_table
+    hits |= gripper_hull_collisions(T, 0.05, [], limits.table_top_z, opening_m=MAX_WIDTH_M).hits_table
+    np.testing.assert_array_equal(height > 0, ~hits)
+    assert 0 < hits.sum() < 200
+    moved = T.copy()
+    moved[:, :3, 3] += [0.01, -0.02, 0.015]
+    np.testing.assert_allclose(table_height_m(moved, 0.05, limits), height + 0.015)
 
 
 @pytest.mark.parametrize(

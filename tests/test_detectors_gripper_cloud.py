@@ -103,9 +103,12 @@ def _opening_host(**settings):
 
 
 def _choose(host, obs, T, opening, points):
+    """The grasps whose fingers are clear fully open, each at its chosen opening."""
     from scipy.spatial import cKDTree
 
-    return host._choose_opening(obs, T, np.asarray(opening), np.ones(len(T)), points, cKDTree(points))
+    tree, opening = cKDTree(points), np.asarray(opening, dtype=np.float64)
+    clear = host._fingers_clear(obs, T, np.full(len(T), 0.085), points, tree)
+    return T[clear], host._choose_opening(obs, T[clear], opening[clear], points, tree)
 
 
 def test_hggd_opens_a_grasp_past_the_unseen_back_of_an_object():
@@ -115,7 +118,7 @@ def test_hggd_opens_a_grasp_past_the_unseen_back_of_an_object():
     T = np.stack([make_T(DOWN, [0.0, 0.0, 0.29]), make_T(DOWN, [0.0, 0.0, 0.29])])
     host = _opening_host(occlusion_band_m=0.025)
     far = np.array([[1.0, 1.0, 1.0]])  # no observed point near the gripper
-    T_out, opening, _ = _choose(host, obs, T, [0.02, 0.085], far)
+    T_out, opening = _choose(host, obs, T, [0.02, 0.085], far)
     assert len(T_out) == 2 and 0.02 < opening[0] < 0.085 and opening[1] == 0.085
     # Under a wide box top no opening gets the fingers out: the grasp is dropped.
     obs.depth_m = _depth(0.3)
@@ -131,7 +134,7 @@ def test_hggd_keeps_its_fingers_clear_of_the_observed_points():
     z = np.linspace(0.04, 0.06, 5)
     faces = np.array([[sx * 0.021, 0.0, zz] for sx in (-1, 1) for zz in z])
     host = _opening_host(finger_clearance_m=0.005)
-    _, opening, _ = _choose(host, obs, T, [0.04], faces)
+    _, opening = _choose(host, obs, T, [0.04], faces)
     # At 40 and 50 mm the faces are within 5 mm of the pads; 60 mm leaves them 9 mm.
     assert opening[0] == pytest.approx(0.06)
     assert _choose(_opening_host(finger_clearance_m=0.0), obs, T, [0.04], faces)[1][0] == 0.04
@@ -140,6 +143,51 @@ def test_hggd_keeps_its_fingers_clear_of_the_observed_points():
     beside = np.vstack([faces, [0.0535, 0.0, 0.046]])
     assert len(_choose(host, obs, T, [0.04], beside)[0]) == 0
     assert len(_choose(_opening_host(finger_clearance_m=0.002), obs, T, [0.04], beside)[0]) == 1
+
+
+def test_repair_moves_are_a_grid_nearest_first():
+    from hggd_sim.detectors.hggd.detector import repair_moves
+
+    moves = repair_moves(0.01, 0.005)
+    assert moves[:3] == [(0.005, 0.0), (0.0, 0.005), (0.0, -0.005)]
+    assert len(moves) == 3 * 3 - 1 and (0.0, 0.0) not in moves
+    assert np.all(np.diff([np.hypot(*m) for m in moves]) >= -1e-12)
+    assert repair_moves(0.0, 0.0) == [] and repair_moves(0.0, 0.01)[-1] == (0.0, -0.01)
+
+
+def test_hggd_repairs_a_grasp_by_moving_it_off_the_observed_points():
+    from types import SimpleNamespace
+
+    from scipy.spatial import cKDTree
+
+    obs = SimpleNamespace(depth_m=_depth(0.0), K=K, T_world_camera=T_WC)
+    # A 40 mm grasp, pinch point at z = 0.05, over a 24 mm block top (z = 0.06) between its
+    # jaws. A thin post stands at world x = 45 mm, inside the fully open right pad (42.5 to
+    # 50.5 mm out, its tip 4.6 mm past the pinch point) but outside it at 40 mm.
+    g = np.linspace(-0.012, 0.012, 5)
+    top = np.array([[x, y, 0.06] for x in g for y in g])
+    T = make_T(DOWN, [0.0, 0.0, 0.05])[None]
+    width = np.array([0.04])
+
+    def repaired(post_top_z, **settings):
+        post = np.array([[0.045, 0.0, z] for z in np.arange(0.046, post_top_z + 1e-9, 0.002)])
+        points = np.vstack([top, post])
+        host, tree = _opening_host(**settings), cKDTree(points)
+        ok = host._cloud_clear(obs, T, width, points, tree)
+        assert not ok[0]  # the post blocks the approach
+        moved, ok = host._repair(obs, T, width, np.ones(1), ok, points, tree)
+        return ok[0], moved[0, :3, 3]
+
+    assert not repaired(0.05)[0]  # no move allowed
+    # The post reaches 4 mm past the pinch point: 5 mm back (up), the fingertips clear it.
+    ok, at = repaired(0.05, repair_back_m=0.015)
+    assert ok and np.allclose(at, [0.0, 0.0, 0.055])
+    # 5 mm sideways towards it, the open pad passes outside it (the post is between the jaws).
+    ok, at = repaired(0.05, repair_side_m=0.01)
+    assert ok and np.allclose(at, [0.005, 0.0, 0.05])
+    # A post 12 mm taller needs 20 mm back, which would leave the contacts (the 30 mm contact
+    # width, 17 mm behind the fingertips) off the pads: refused however far back is allowed.
+    assert not repaired(0.062, repair_back_m=0.03)[0]
 
 
 def test_hggd_falls_back_to_the_checked_grasps_when_the_finger_checks_leave_none():

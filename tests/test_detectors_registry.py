@@ -165,7 +165,8 @@ def test_bad_values_name_the_nested_field(tmp_path, table, field):
 def test_unknown_names_list_the_valid_ones(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_policy("no-such-policy")
-    assert "available: antipodal, heatmap-4dof, hggd, hggd-clear, oracle, random" in str(info.value)
+    available = "available: antipodal, heatmap-4dof, hggd, hggd-clear, hggd-paper, oracle, random"
+    assert available in str(info.value)
     path = _write(tmp_path, 'detector = "gpd"\n')
     with pytest.raises(ConfigError) as info:
         load_policy(path)

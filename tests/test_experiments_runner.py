@@ -15,10 +15,10 @@ from hggd_sim.protocol.store import RunDirectoryError, episode_seed
 def test_spec_loads_and_names_bad_fields(tmp_path, tiny_experiment):
     spec = load_experiment(REPO_ROOT / "experiments" / "compare.toml")
     assert spec.tasks == ("pile", "packed")
-    assert spec.policies == ("hggd", "hggd-clear", "heatmap-4dof", "antipodal", "random", "oracle")
+    names = ["hggd", "hggd-paper", "hggd-clear", "heatmap-4dof", "antipodal", "random", "oracle"]
+    assert spec.policies == tuple(names)
     assert (spec.objects, spec.episodes, spec.seed) == ("ycb-test", 30, 0)
     cells = experiment_cells(spec.with_overrides(tasks=("packed",), episodes=2), tmp_path)
-    names = ["hggd", "hggd-clear", "heatmap-4dof", "antipodal", "random", "oracle"]
     assert [c.out.name for c in cells] == [f"packed-{n}" for n in names]
     assert all(c.task.scene.objects == "ycb-test" for c in cells)
     for body, field in [

@@ -96,6 +96,27 @@ def test_point_cloud_batch_matches_single_grasps_and_2f85_spec(monkeypatch):
     assert empty.collision_free.shape == (0,)
 
 
+def test_point_cloud_shifts_match_the_moved_grasps():
+    rng = np.random.default_rng(2)
+    R = Rotation.random(40, random_state=rng).as_matrix()
+    T = make_T(R, rng.uniform(-0.03, 0.03, (40, 3)))
+    widths = rng.uniform(0.02, 0.085, 40)
+    points = rng.uniform(-0.08, 0.08, (120, 3))
+    shifts = np.array([[0.0, 0.0], [-0.005, 0.0], [0.0, 0.01], [-0.01, -0.005]])
+    spec = FingerBoxSpec.for_2f85()
+    both = point_cloud_collisions(T, widths, points, spec, grasps_per_batch=9, shifts_m=shifts)
+    assert both.collision_free.shape == both.points_between.shape == (40, 4)
+    for k, (dx, dy) in enumerate(shifts):
+        moved = T.copy()
+        moved[:, :3, 3] += dx * T[:, :3, 0] + dy * T[:, :3, 1]
+        one = point_cloud_collisions(moved, widths, points, spec)
+        np.testing.assert_array_equal(both.collision_free[:, k], one.collision_free)
+        np.testing.assert_array_equal(both.points_between[:, k], one.points_between)
+    # The moves change the answers, so the test above compares something.
+    assert (both.collision_free != both.collision_free[:, :1]).any()
+    assert (both.points_between != both.points_between[:, :1]).any()
+
+
 # ---------------------------------------------------------------------- exact SAT
 
 

@@ -280,6 +280,11 @@ def test_a_run_made_before_a_behaviour_switch_resumes_only_with_its_old_value(tm
     with pytest.raises(RunConfigMismatch, match="stored False, requested True") as err:
         RunStore.open(out, config(occlusion_band_m=0.015, fallback_to_unchecked=True))
     assert err.value.field == "policy_settings.settings.fallback_to_unchecked"
+    # Grasp moves came later still: the run had none, so asking for them is refused.
+    RunStore.open(out, config(occlusion_band_m=0.015, repair_back_m=0.0, repair_side_m=0.0)).close()
+    with pytest.raises(RunConfigMismatch) as err:
+        RunStore.open(out, config(occlusion_band_m=0.015, repair_back_m=0.0, repair_side_m=0.005))
+    assert err.value.field == "policy_settings.settings.repair_side_m"
 
 
 def test_a_run_made_before_the_preprocess_mode_was_recorded_resumes_only_with_auto(tmp_path):

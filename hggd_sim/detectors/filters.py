@@ -26,9 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hggd_sim.errors import ConfigError
-from hggd_sim.grasp.collision import gripper_hull_collisions
-from hggd_sim.grasp.gripper import MAX_WIDTH_M, PAD_SIZE_M, fingertip_x_m
-from hggd_sim.grasp.hulls import HullSet
+from hggd_sim.grasp.gripper import MAX_WIDTH_M, PAD_SIZE_M, fingertip_x_m, gripper_boxes
 from hggd_sim.scene.names import TABLE_TOP_Z
 
 
@@ -122,12 +120,23 @@ def execution_mask(T_world_grasp: np.ndarray, limits: ExecutionLimits) -> np.nda
     return cone & inside
 
 
-def table_free(T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits) -> np.ndarray:
-    """(N,) bool, no 2F-85 box reaches below the table top at the grasp width nor fully open."""
+def table_height_m(
+    T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits
+) -> np.ndarray:
+    """(N,) height of the lowest point of any 2F-85 box above the table top, at the grasp
+    width and fully open, metres (negative: below it). Moving a grasp by d (world) adds d_z."""
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
-    no_hulls = HullSet.from_vertices([])
-    free = ~gripper_hull_collisions(T, width_m, no_hulls, limits.table_top_z).hits_table
-    free &= ~gripper_hull_collisions(
-        T, width_m, no_hulls, limits.table_top_z, opening_m=MAX_WIDTH_M
-    ).hits_table
-    return free
+    lowest = np.full(len(T), np.inf)
+    for opening in (width_m, MAX_WIDTH_M):
+        boxes = gripper_boxes(np.broadcast_to(np.asarray(opening, dtype=np.float64), (len(T),)))
+        centre_z = T[:, 2, 3, None] + np.einsum("nj,nbj->nb", T[:, 2, :3], boxes.center)
+        reach_z = np.einsum("nbj,nj->nb", boxes.half_extent, np.abs(T[:, 2, :3]))
+        lowest = np.minimum(lowest, (centre_z - reach_z).min(axis=1, initial=np.inf))
+    return lowest - limits.table_top_z
+
+
+def table_free(T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits) -> np.ndarray:
+    """(N,) bool, no 2F-85 box reaches below the table top at the grasp width nor fully open
+    (a box touching the table top counts as reaching it, as in
+    :func:`hggd_sim.grasp.collision.gripper_hull_collisions`)."""
+    return table_height_m(T_world_grasp, width_m, limits) > 0.0

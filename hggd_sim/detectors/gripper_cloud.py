@@ -10,10 +10,13 @@ box, so an object to be grasped does not count against its grasp.
 
 from __future__ import annotations
 
+from functools import lru_cache
+from itertools import chain
+
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hggd_sim.grasp.gripper import BOX_NAMES, gripper_boxes
+from hggd_sim.grasp.gripper import BOX_NAMES, GripperBoxes, gripper_boxes
 from hggd_sim.render.pointcloud import pixel_rays
 from hggd_sim.transforms import invert
 
@@ -45,7 +48,7 @@ def gripper_box_point_counts(
     counts = np.zeros(n, dtype=np.int64)
     if n == 0 or len(points) == 0:
         return counts
-    boxes = gripper_boxes(np.broadcast_to(np.asarray(opening_m, dtype=np.float64), (n,)))
+    boxes = _boxes(opening_m, n)
     pick = [BOX_NAMES.index(name) for name in names]
     half = boxes.half_extent[:, pick] + inflate_m  # (N, B, 3), grasp frame
     R = T[:, :3, :3]
@@ -57,11 +60,12 @@ def gripper_box_point_counts(
         # One ball query per box (its circumscribed sphere), then the exact box test.
         c, h = centre[idx].reshape(-1, 3), half[idx].reshape(-1, 3)
         near = tree.query_ball_point(c, np.linalg.norm(h, axis=1), return_sorted=False)
-        sizes = np.fromiter((len(a) for a in near), dtype=np.int64, count=len(near))
-        if sizes.sum() == 0:
+        sizes = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+        total = int(sizes.sum())
+        if total == 0:
             continue
         box = np.repeat(np.arange(len(near)), sizes)
-        pt = np.concatenate([np.asarray(a, dtype=np.int64) for a in near])
+        pt = np.fromiter(chain.from_iterable(near), dtype=np.int64, count=total)
         g = box // n_box  # grasp, within the batch
         q = np.einsum("pi,pij->pj", points[pt] - c[box], R[idx[g]])  # from the box centre, grasp axes
         inside = np.all(np.abs(q) <= h[box], axis=1)
@@ -69,6 +73,30 @@ def gripper_box_point_counts(
         key = np.unique(g[inside] * len(points) + pt[inside])
         counts[idx] = np.bincount(key // len(points), minlength=len(idx))
     return counts
+
+
+def _boxes(opening_m: np.ndarray | float, n: int) -> GripperBoxes:
+    """:func:`gripper_boxes` of n grasps; one opening for all is computed once."""
+    opening = np.asarray(opening_m, dtype=np.float64)
+    if opening.ndim == 0:
+        one = gripper_boxes(opening)
+        center, half = (np.broadcast_to(a, (n, *a.shape)) for a in (one.center, one.half_extent))
+        return GripperBoxes(one.names, center, half)
+    return gripper_boxes(np.broadcast_to(opening, (n,)))
+
+
+@lru_cache(maxsize=8)
+def _unit_lattices(counts: tuple[tuple[int, int, int], ...]) -> tuple[np.ndarray, np.ndarray]:
+    """For lattices of ``counts`` points per axis spanning [-1, 1]^3, one after another: each
+    point's lattice index (P,) and its coordinates (P, 3)."""
+    grids = [
+        np.stack(np.meshgrid(*(np.linspace(-1, 1, c) for c in shape), indexing="ij"), -1).reshape(-1, 3)
+        for shape in counts
+    ]
+    box, unit = np.repeat(np.arange(len(grids)), [len(g) for g in grids]), np.concatenate(grids)
+    box.setflags(write=False)
+    unit.setflags(write=False)
+    return box, unit
 
 
 #: The boxes of :func:`occluded_finger_points`: the fingers, where HGGD's misses collide.
@@ -103,16 +131,13 @@ def occluded_finger_points(
     n = len(T)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    boxes = gripper_boxes(np.broadcast_to(np.asarray(width_m, dtype=np.float64), (n,)))
+    boxes = _boxes(width_m, n)
     pick = [BOX_NAMES.index(name) for name in FINGER_BOXES]
     centre, half = boxes.center[:, pick], boxes.half_extent[:, pick]  # (N, F, 3)
     # A unit lattice per box, scaled to each box (the boxes' sizes barely change with width).
     counts = np.maximum(np.ceil(2.0 * half[0] / spacing_m).astype(int) + 1, 2)  # (F, 3)
-    samples = []
-    for f, (cx, cy, cz) in enumerate(counts):
-        grid = np.stack(np.meshgrid(*(np.linspace(-1, 1, c) for c in (cx, cy, cz)), indexing="ij"), -1)
-        samples.append(centre[:, f, None] + half[:, f, None] * grid.reshape(1, -1, 3))
-    local = np.concatenate(samples, axis=1)  # (N, P, 3) grasp frame
+    box, unit = _unit_lattices(tuple(map(tuple, counts.tolist())))
+    local = centre[:, box] + half[:, box] * unit  # (N, P, 3) grasp frame
     T_wc = np.asarray(T_world_camera, dtype=np.float64)
     T_cg = invert(T_wc) @ T
     cam = (local @ T_cg[:, :3, :3].transpose(0, 2, 1) + T_cg[:, None, :3, 3]).reshape(-1, 3)

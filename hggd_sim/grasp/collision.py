@@ -84,6 +84,7 @@ def point_cloud_collisions(
     points: np.ndarray,
     spec: FingerBoxSpec = FingerBoxSpec(),
     grasps_per_batch: int = 512,
+    shifts_m: np.ndarray | None = None,
 ) -> PointCloudCollision:
     """HGGD-style check of N grasps against M observed points.
 
@@ -101,14 +102,21 @@ def point_cloud_collisions(
         spec: finger box dimensions.
         grasps_per_batch: grasps handled per vectorised batch at most (fewer for large
             clouds: a batch holds at most :data:`PAIRS_PER_BATCH` grasp-point pairs).
+        shifts_m: (S, 2) moves of every grasp along its own x and y axes, metres: the
+            result's arrays are then (N, S), one column per moved grasp. A move in the
+            grasp's x-y plane keeps the slab |z| <= height/2, so the points are projected
+            once for all the moves.
     """
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
     n = len(T)
     width = np.broadcast_to(np.asarray(width_m, dtype=np.float64), (n,))
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    free = np.ones(n, dtype=bool)
-    between = np.zeros(n, dtype=np.int64)
+    shifts = np.zeros((1, 2)) if shifts_m is None else np.asarray(shifts_m, dtype=np.float64).reshape(-1, 2)
+    free = np.ones((n, len(shifts)), dtype=bool)
+    between = np.zeros((n, len(shifts)), dtype=np.int64)
     if n == 0 or len(points) == 0:
+        if shifts_m is None:
+            return PointCloudCollision(free[:, 0], between[:, 0])
         return PointCloudCollision(free, between)
     tip = fingertip_x_m(width) if spec.tip_x_m is None else np.full(n, float(spec.tip_x_m))
     x_fingers = tip - spec.finger_length_m
@@ -126,15 +134,19 @@ def point_cloud_collisions(
         # cores from torch's next GHM pass (measured: GHM 28 -> 110 ms).
         qz = np.einsum("mi,bi->mb", points, R[:, :, 2]) - offset[:, 2]  # (M, batch)
         p, g = np.nonzero(np.abs(qz) <= half_z)
-        qx = np.einsum("pi,pi->p", points[p], R[g, :, 0]) - offset[g, 0]
-        abs_y = np.abs(np.einsum("pi,pi->p", points[p], R[g, :, 1]) - offset[g, 1])
+        qx0 = np.einsum("pi,pi->p", points[p], R[g, :, 0]) - offset[g, 0]
+        qy0 = np.einsum("pi,pi->p", points[p], R[g, :, 1]) - offset[g, 1]
         g += start
-        in_x = (qx >= x_fingers[g]) & (qx <= tip[g])
-        across = abs_y <= y_out[g]
-        wide = abs_y > half_w[g]
-        hit = (in_x & wide & across) | ((qx >= x_back[g]) & (qx < x_fingers[g]) & across)
-        free[s] = np.bincount(g[hit] - start, minlength=s.stop - start) == 0
-        between[s] = np.bincount(g[in_x & ~wide] - start, minlength=s.stop - start)
+        for k, (dx, dy) in enumerate(shifts):
+            qx, abs_y = qx0 - dx, np.abs(qy0 - dy)
+            in_x = (qx >= x_fingers[g]) & (qx <= tip[g])
+            across = abs_y <= y_out[g]
+            wide = abs_y > half_w[g]
+            hit = (in_x & wide & across) | ((qx >= x_back[g]) & (qx < x_fingers[g]) & across)
+            free[s, k] = np.bincount(g[hit] - start, minlength=s.stop - start) == 0
+            between[s, k] = np.bincount(g[in_x & ~wide] - start, minlength=s.stop - start)
+    if shifts_m is None:
+        return PointCloudCollision(free[:, 0], between[:, 0])
     return PointCloudCollision(free, between)
 
 

@@ -57,6 +57,8 @@ UNRECORDED = "<unrecorded>"
 LATER_FIELDS = {
     "policy_settings.checkpoint_sha256": UNRECORDED,
     "policy_settings.settings.fallback_to_unchecked": False,
+    "policy_settings.settings.repair_back_m": 0.0,
+    "policy_settings.settings.repair_side_m": 0.0,
     "task_settings.scene.decomposition.preprocess_mode": "auto",
     # Runs made before the gripper model was recorded used one box per follower link.
     "task_settings.gripper": EARLIER_GEOMETRY,

@@ -15,11 +15,21 @@
    gripper approaches fully open, no point inside its exact open boxes (as ``antipodal``);
    optionally, two stricter checks on the fingers (pads and follower links): no observed
    point within ``finger_clearance_m`` of them, and (``occlusion_band_m``) none of them in
-   the unseen space just behind the observed surface, which counts as occupied. A grasp
-   whose fingers fail either check fully open (the approach) is dropped; the others open
-   wider until their fingers pass (:meth:`_CheckpointDetector._choose_opening`). If that
-   leaves no grasp, the grasps before it are kept (``fallback_to_unchecked``);
-4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score, the best ``max_grasps``.
+   the unseen space just behind the observed surface, which counts as occupied. Optionally
+   (``repair_back_m``, ``repair_side_m``), a grasp that fails any of these checks is
+   moved, back along its approach or sideways along its closing axis in 5 mm steps,
+   nearest move first, to the first pose that passes them all
+   (:meth:`_CheckpointDetector._repair`; a failed grasp that a passing one of a higher score
+   would suppress in NMS is not tried). A grasp that still fails is dropped. If the finger
+   checks leave no grasp, the grasps that passed the others are kept instead
+   (``fallback_to_unchecked``);
+4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score, the best ``max_grasps``;
+   with the finger checks on, each kept grasp then opens from its predicted width plus
+   ``width_margin_m`` in 1 cm steps until its fingers pass them
+   (:meth:`_CheckpointDetector._choose_opening`, timed under ``collision``).
+
+The ``hggd`` policy (``policies/hggd.toml``) turns the finger checks and the moves on;
+``hggd-paper`` is the network with the paper's post-processing only.
 
 ``heatmap-4dof`` (:class:`Heatmap4DofDetector`) is the planar method HGGD improves on: the
 same GHM, no NMG. Each heatmap centre becomes a top-down grasp: approach straight down,
@@ -34,6 +44,7 @@ names another; the model is loaded once per detector.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -41,19 +52,27 @@ from scipy.spatial import cKDTree
 
 from hggd_sim.detectors.base import StageTimer
 from hggd_sim.detectors.cloud import CloudSettings, crop_to_workspace, cropped_world_points, voxel_downsample
-from hggd_sim.detectors.filters import ExecutionLimits, execution_mask, lift_to_clear_table, table_free
+from hggd_sim.detectors.filters import (
+    ExecutionLimits,
+    execution_mask,
+    lift_to_clear_table,
+    table_free,
+    table_height_m,
+)
 from hggd_sim.detectors.gripper_cloud import FINGER_BOXES, gripper_box_point_counts, occluded_finger_points
 from hggd_sim.detectors.hggd.config import InferenceConfig
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.antipodal import AntipodalConfig
 from hggd_sim.grasp.collision import FingerBoxSpec, point_cloud_collisions
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
-from hggd_sim.grasp.nms import DETECTOR_NMS, grasp_nms
+from hggd_sim.grasp.gripper import MAX_WIDTH_M, fingertip_x_m
+from hggd_sim.grasp.nms import DETECTOR_NMS, grasp_nms, rotation_distance
 from hggd_sim.paths import ASSETS_DIR
 from hggd_sim.render.observation import Observation
 
 OPENING_STEP_M = 0.01
+#: The grid of moves tried by :meth:`_CheckpointDetector._repair`.
+REPAIR_STEP_M = 0.005
 DEFAULT_CHECKPOINT = ASSETS_DIR / "checkpoints" / "hggd.pt"
 MIN_WIDTH_M = 0.005
 #: The labels' jaw width is the contact distance plus this (AntipodalConfig.width_margin_m).
@@ -77,14 +96,19 @@ class HggdSettings:
             their fingers leave it. Off by default.
         finger_clearance_m: if positive, no observed point may lie within this of a finger
             box (pads and follower links), fully open or at the returned opening; the
-            opening is chosen as for ``occlusion_band_m``, and with it. Off by default.
-            ``policies/hggd-clear.toml`` sets 5 mm and a 15 mm band: on the 160 test views
-            CFR 0.808 -> 0.939, CR 0.626 -> 0.560, AS 0.517 -> 0.522.
+            opening is chosen as for ``occlusion_band_m``, and with it. Off by default;
+            ``policies/hggd.toml`` and ``policies/hggd-clear.toml`` set both (README).
+        repair_back_m: if positive, a grasp that fails the cloud checks (HGGD's, the open
+            gripper's and the finger checks above) is moved back along its approach by up to
+            this, in 5 mm steps, and kept at the first pose that passes them all (as long as
+            its contacts stay on the pads); with ``repair_side_m``, the moves are tried
+            nearest first (:func:`repair_moves`). Off by default.
+        repair_side_m: as ``repair_back_m``, sideways along the closing axis (both ways).
         fallback_to_unchecked: when ``occlusion_band_m`` and ``finger_clearance_m`` leave
             no grasp, return the grasps that passed the other checks (at their opening of
             predicted width + ``width_margin_m``) rather than none, so that an episode does
             not end for want of a grasp. Off by default (runs made before it existed had it
-            off); ``policies/hggd-clear.toml`` turns it on.
+            off); ``policies/hggd.toml`` and ``policies/hggd-clear.toml`` turn it on.
         width_margin_m: added to each returned width (at most 85 mm) after the checks, which
             use the predicted width (see :meth:`_finish`).
         max_grasps: grasps returned at most.
@@ -100,6 +124,8 @@ class HggdSettings:
     min_points_between: int = 3
     occlusion_band_m: float = 0.0
     finger_clearance_m: float = 0.0
+    repair_back_m: float = 0.0
+    repair_side_m: float = 0.0
     fallback_to_unchecked: bool = False
     width_margin_m: float = 0.02
     max_grasps: int = 50
@@ -113,7 +139,7 @@ class HggdSettings:
             raise ConfigError("", "max_grasps", "must be at least 1")
         if self.threads < 0:
             raise ConfigError("", "threads", "must be >= 0")
-        for name in ("occlusion_band_m", "finger_clearance_m"):
+        for name in ("occlusion_band_m", "finger_clearance_m", "repair_back_m", "repair_side_m"):
             if getattr(self, name) < 0:
                 raise ConfigError("", name, f"must be >= 0, got {getattr(self, name)}")
 
@@ -182,33 +208,99 @@ class _CheckpointDetector:
                 world = crop_to_workspace(cloud_camera, obs.T_world_camera, s.cloud, s.limits)
             points = voxel_downsample(world, s.cloud.voxel_m)
             tree = cKDTree(points)
-            spec = FingerBoxSpec.for_2f85()
-            ok = point_cloud_collisions(T, width, points, spec).accepted(s.min_points_between)
-            if ok.any():
-                ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, tree) == 0
-            T, width, score = T[ok], width[ok], score[ok]
+            ok = self._cloud_clear(obs, T, width, points, tree)
+            moved, ok = self._repair(obs, T, width, score, ok, points, tree)
             # The checks above used the predicted width: a grasp whose fingers would touch the
             # observed object at that width is mis-centred and is rejected. The jaws are then
             # asked to open wider than predicted, so that width errors do not put a finger
             # into the object.
             opening = np.clip(width + s.width_margin_m, MIN_WIDTH_M, MAX_WIDTH_M)
-            if len(T) and (s.occlusion_band_m > 0 or s.finger_clearance_m > 0):
-                strict = self._choose_opening(obs, T, opening, score, points, tree)
+            choose = self._strict
+            if self._strict and not ok.any() and s.fallback_to_unchecked:
                 # When the finger checks leave nothing, the grasps that passed the checks
-                # above are returned instead (if asked): an episode does not end for want of
-                # a grasp that the stricter checks would only have preferred to avoid.
-                if len(strict[0]) or not s.fallback_to_unchecked:
-                    T, opening, score = strict
+                # before them are returned instead (if asked): an episode does not end for
+                # want of a grasp that the stricter checks would only have preferred to avoid.
+                checked = self._cloud_clear(obs, T, width, points, tree, fingers=False)
+                T, opening, score, choose = T[checked], opening[checked], score[checked], False
+            else:
+                T, opening, score = moved[ok], opening[ok], score[ok]
         with timer.stage("nms"):
             result = grasp_nms(Grasps(T, opening, score).sorted(), DETECTOR_NMS)[: s.max_grasps]
+        if choose and len(result):
+            # The fingers' opening, chosen for the grasps NMS keeps (NMS does not look at it).
+            with timer.stage("collision"):
+                T = result.T_world_grasp
+                result = Grasps(T, self._choose_opening(obs, T, result.width_m, points, tree), result.score)
         return result
 
-    def _choose_opening(self, obs, T, opening, score, points, tree):
-        """The narrowest opening, from ``opening`` up in steps of ``OPENING_STEP_M`` to the
-        full 85 mm, whose fingers are clear (:meth:`_fingers_clear`); a grasp whose fingers
-        are not clear fully open (the approach) is dropped."""
-        keep = self._fingers_clear(obs, T, np.full(len(T), MAX_WIDTH_M), points, tree)
-        T, opening, score = T[keep], opening[keep], score[keep]
+    @property
+    def _strict(self) -> bool:
+        return self.settings.occlusion_band_m > 0 or self.settings.finger_clearance_m > 0
+
+    def _cloud_clear(
+        self, obs, T, width, points, tree, fingers: bool = True, hggd: bool = True
+    ) -> np.ndarray:
+        """(N,) bool: (``hggd``) HGGD's finger-box check at ``width`` passes (no point in the
+        boxes and corridor, ``min_points_between`` between the jaws), no observed point is in
+        the open gripper's boxes, and (``fingers``) the fingers are clear fully open
+        (:meth:`_fingers_clear`, where its settings are on)."""
+        s = self.settings
+        ok = np.ones(len(T), dtype=bool)
+        if hggd:
+            found = point_cloud_collisions(T, width, points, FingerBoxSpec.for_2f85())
+            ok = found.accepted(s.min_points_between)
+        # The finger checks reject more of the moved grasps than the open boxes do: first.
+        if fingers and self._strict and ok.any():
+            ok[ok] = self._fingers_clear(obs, T[ok], MAX_WIDTH_M, points, tree)
+        if ok.any():
+            ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, tree) == 0
+        return ok
+
+    def _repair(self, obs, T, width, score, ok, points, tree):
+        """Grasps that failed the cloud checks (``~ok``), moved to the nearest pose of
+        :func:`repair_moves` that passes the execution filters and every cloud check
+        (:meth:`_cloud_clear`); a move back keeps the contacts on the pads (as
+        :func:`~hggd_sim.detectors.filters.lift_to_clear_table` does). A failed grasp near a
+        passing one of a higher score (within the NMS thresholds, which it would not
+        survive) is not tried.
+
+        Returns:
+            T: (N, 4, 4) the grasps, the repaired ones moved (a copy).
+            ok: (N,) bool, the grasp passes (as it was, or moved).
+        """
+        s = self.settings
+        T, ok = np.array(T, dtype=np.float64, copy=True), np.array(ok, dtype=bool, copy=True)
+        moves = repair_moves(s.repair_back_m, s.repair_side_m)
+        todo = _not_suppressed(T, score, ok) if moves else np.zeros(len(T), dtype=bool)
+        if not todo.any():
+            return T, ok
+        contact = np.maximum(width - LABEL_WIDTH_MARGIN_M, MIN_WIDTH_M)
+        max_back = fingertip_x_m(contact) - s.limits.pad_contact_margin_m
+        idx = np.flatnonzero(todo)
+        back, side = np.array(moves).T
+        # HGGD's check for every move of every grasp at once (grasp frame: x = -back, y = side).
+        allowed = point_cloud_collisions(
+            T[idx], width[idx], points, FingerBoxSpec.for_2f85(), shifts_m=np.stack([-back, side], axis=1)
+        ).accepted(s.min_points_between)
+        allowed &= back[None, :] <= max_back[idx, None] + 1e-9
+        rise = side[None, :] * T[idx, 2, 1, None] - back[None, :] * T[idx, 2, 0, None]
+        allowed &= table_height_m(T[idx], width[idx], s.limits)[:, None] + rise > 0.0
+        g, m = np.nonzero(allowed)  # g ascending, m ascending within each g: nearest first
+        trial = T[idx[g]].copy()
+        trial[:, :3, 3] += side[m, None] * trial[:, :3, 1] - back[m, None] * trial[:, :3, 0]
+        good = execution_mask(trial, s.limits)
+        if good.any():
+            good[good] = self._cloud_clear(obs, trial[good], width[idx[g[good]]], points, tree, hggd=False)
+        g, trial = g[good], trial[good]
+        first = np.unique(g, return_index=True)[1]
+        T[idx[g[first]]] = trial[first]
+        ok[idx[g[first]]] = True
+        return T, ok
+
+    def _choose_opening(self, obs, T, opening, points, tree) -> np.ndarray:
+        """(N,) the narrowest opening, from ``opening`` up in steps of ``OPENING_STEP_M``,
+        whose fingers are clear (:meth:`_fingers_clear`); the full 85 mm where none is (the
+        grasps were checked clear fully open)."""
         chosen = np.full(len(T), MAX_WIDTH_M)
         todo = np.arange(len(T))
         for extra in np.arange(0.0, MAX_WIDTH_M, OPENING_STEP_M):
@@ -220,21 +312,28 @@ class _CheckpointDetector:
             clear = self._fingers_clear(obs, T[todo], trial, points, tree)
             chosen[todo[clear]] = trial[clear]
             todo = todo[~clear]
-        return T, chosen, score
+        return chosen
 
     def _fingers_clear(self, obs, T, opening, points, tree) -> np.ndarray:
-        """(N,) bool: at ``opening``, no observed point within ``finger_clearance_m`` of a
-        finger box, and no finger point in the occluded band behind the observed surface
-        (:func:`occluded_finger_points`); each check only where its setting is positive."""
+        """(N,) bool: at ``opening`` ((N,) or one for all), no observed point within
+        ``finger_clearance_m`` of a finger box, and no finger point in the occluded band
+        behind the observed surface (:func:`occluded_finger_points`); each check only where
+        its setting is positive."""
         s = self.settings
         clear = np.ones(len(T), dtype=bool)
+        opening = np.asarray(opening, dtype=np.float64)
         if s.finger_clearance_m > 0 and len(T):
             clear = gripper_box_point_counts(
                 T, opening, points, tree, names=FINGER_BOXES, inflate_m=s.finger_clearance_m
             ) == 0
         if s.occlusion_band_m > 0 and clear.any():
             clear[clear] = occluded_finger_points(
-                T[clear], opening[clear], obs.depth_m, obs.K, obs.T_world_camera, s.occlusion_band_m,
+                T[clear],
+                opening if opening.ndim == 0 else opening[clear],
+                obs.depth_m,
+                obs.K,
+                obs.T_world_camera,
+                s.occlusion_band_m,
                 table_top_z=s.limits.table_top_z,
             ) == 0
         return clear
@@ -297,6 +396,37 @@ class Heatmap4DofDetector(_CheckpointDetector):
         result = self._finish(obs, T, width, centres.heat.astype(np.float64), timer)
         self.last_timings = timer.timings
         return result
+
+
+def _not_suppressed(T: np.ndarray, score: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """(N,) bool: the failed grasps (``~ok``) with no passing grasp of a score at least
+    theirs within the detector's NMS thresholds."""
+    out = ~np.asarray(ok, dtype=bool)
+    good = np.flatnonzero(ok)
+    if len(good) == 0 or not out.any():
+        return out
+    failed = np.flatnonzero(out)
+    near = cKDTree(T[good, :3, 3]).query_ball_point(T[failed, :3, 3], DETECTOR_NMS.translation_m)
+    sizes = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+    f = np.repeat(failed, sizes)  # (failed, passing) pairs within the translation threshold
+    g = good[np.fromiter(chain.from_iterable(near), dtype=np.int64, count=int(sizes.sum()))]
+    pair = score[g] >= score[f]
+    f, g = f[pair], g[pair]
+    close = rotation_distance(T[f, :3, :3], T[g, :3, :3]) < DETECTOR_NMS.rotation_rad
+    out[f[close]] = False
+    return out
+
+
+def repair_moves(back_m: float, side_m: float, step_m: float = REPAIR_STEP_M) -> list[tuple[float, float]]:
+    """The moves (back along the approach, sideways along the closing axis) of
+    :meth:`_CheckpointDetector._repair`: a ``step_m`` grid up to ``back_m`` back and
+    ``side_m`` each way, without the null move, nearest first (ties: more back, then +side)."""
+    backs = np.arange(0.0, back_m + 1e-9, step_m)
+    n_side = int(np.floor(side_m / step_m + 1e-9))
+    steps = [0, *[k * sign for k in range(1, n_side + 1) for sign in (1, -1)]]
+    sides = step_m * np.array(steps, dtype=np.float64)
+    moves = [(float(b), float(d)) for b in backs for d in sides if b > 0 or d != 0]
+    return sorted(moves, key=lambda m: (round(np.hypot(*m), 9), -m[0], -m[1]))
 
 
 def _centre_depth(centres, obs: Observation) -> np.ndarray:
