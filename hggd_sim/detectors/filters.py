@@ -85,6 +85,13 @@ def lowest_fingertip_z(T_world_grasp: np.ndarray, contact_width_m: np.ndarray | 
     )
 
 
+def max_back_m(contact_width_m: np.ndarray | float, limits: ExecutionLimits) -> np.ndarray:
+    """How far a grasp may move back along its approach with its contacts (at grasp x = 0
+    before the move, ``contact_width_m`` apart) still ``pad_contact_margin_m`` behind the
+    fingertips: ``fingertip_x(contact) - pad_contact_margin_m``, metres."""
+    return fingertip_x_m(contact_width_m) - limits.pad_contact_margin_m
+
+
 def lift_to_clear_table(
     T_world_grasp: np.ndarray, contact_width_m: np.ndarray | float, limits: ExecutionLimits
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +111,7 @@ def lift_to_clear_table(
     rise_per_m = -T[:, 2, 0]  # height gained per metre moved back along -x
     with np.errstate(divide="ignore", invalid="ignore"):
         back = np.where(deficit > 0.0, deficit / rise_per_m, 0.0)
-    max_back = fingertip_x_m(w) - limits.pad_contact_margin_m
+    max_back = max_back_m(w, limits)
     ok = (deficit <= 0.0) | ((rise_per_m > 1e-6) & (back <= max_back))
     move = ok & (deficit > 0.0)
     T[move, :3, 3] -= back[move, None] * T[move, :3, 0]

@@ -56,6 +56,7 @@ from hggd_sim.detectors.filters import (
     ExecutionLimits,
     execution_mask,
     lift_to_clear_table,
+    max_back_m,
     table_free,
     table_height_m,
 )
@@ -65,7 +66,7 @@ from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.antipodal import AntipodalConfig
 from hggd_sim.grasp.collision import FingerBoxSpec, point_cloud_collisions
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import MAX_WIDTH_M, fingertip_x_m
+from hggd_sim.grasp.gripper import MAX_WIDTH_M
 from hggd_sim.grasp.nms import DETECTOR_NMS, grasp_nms, rotation_distance
 from hggd_sim.paths import ASSETS_DIR
 from hggd_sim.render.observation import Observation
@@ -259,8 +260,8 @@ class _CheckpointDetector:
     def _repair(self, obs, T, width, score, ok, points, tree):
         """Grasps that failed the cloud checks (``~ok``), moved to the nearest pose of
         :func:`repair_moves` that passes the execution filters and every cloud check
-        (:meth:`_cloud_clear`); a move back keeps the contacts on the pads (as
-        :func:`~hggd_sim.detectors.filters.lift_to_clear_table` does). A failed grasp near a
+        (:meth:`_cloud_clear`); a move back keeps the contacts on the pads
+        (:func:`~hggd_sim.detectors.filters.max_back_m`, as in ``lift_to_clear_table``). A failed grasp near a
         passing one of a higher score (within the NMS thresholds, which it would not
         survive) is not tried.
 
@@ -275,7 +276,7 @@ class _CheckpointDetector:
         if not todo.any():
             return T, ok
         contact = np.maximum(width - LABEL_WIDTH_MARGIN_M, MIN_WIDTH_M)
-        max_back = fingertip_x_m(contact) - s.limits.pad_contact_margin_m
+        max_back = max_back_m(contact, s.limits)
         idx = np.flatnonzero(todo)
         back, side = np.array(moves).T
         # HGGD's check for every move of every grasp at once (grasp frame: x = -back, y = side).
