@@ -121,6 +121,36 @@ def test_report_warns_when_cells_ran_under_different_episode_rules(tmp_path):
     assert "Episode rules: version 1, 2." in text and "different episode rules" in text
 
 
+def test_report_notes_cells_made_with_different_versions(tmp_path):
+    root = tmp_path / "results"
+    for policy in ("random", "oracle", "hggd"):
+        _write_run(root / f"tiny-{policy}", "tiny", policy, "x:Y", ROWS, _episodes("tiny", policy))
+
+    def set_environment(policy, **env):
+        path = root / f"tiny-{policy}" / "config.json"
+        config = json.loads(path.read_text())
+        config["environment"] = {"python": "3.11.7", "torch": "2.13.0", "torch_threads": 0, **env}
+        path.write_text(json.dumps(config))
+
+    # One cell from before the environment was recorded beside one that records it: no note.
+    set_environment("random", mujoco="4.0.1")
+    text = write_report(root).read_text()
+    assert "different mujoco" not in text and "versions (`environment`" not in text
+    assert load_run(root / "tiny-oracle").config.environment == {}
+    # torch differs only where a policy did not use it: no note either.
+    set_environment("oracle", mujoco="4.0.1", torch="2.12.0")
+    assert "versions (`environment`" not in write_report(root).read_text()
+    set_environment("hggd", mujoco="4.1.0", torch="2.12.0", torch_threads=2)
+    text = write_report(root).read_text()
+    assert "made with different mujoco versions (`environment` in config.json)" in text
+    set_environment("random", mujoco="4.1.0", torch_threads=2)  # torch 2.13.0 beside hggd's 2.12.0
+    text = write_report(root).read_text()
+    assert "made with different mujoco and torch versions" in text
+    set_environment("oracle", mujoco="4.1.0")
+    text = write_report(root).read_text()
+    assert "made with different torch versions" in text and "different mujoco" not in text
+
+
 def test_object_failures_most_first():
     from hggd_sim.experiments.report import _object_failures
 

@@ -339,6 +339,87 @@ def test_a_run_made_under_older_episode_rules_is_not_resumed(tmp_path):
         RunConfig("pile", "antipodal", 0, protocol=0)
 
 
+def test_a_new_run_records_its_environment(tmp_path):
+    import platform
+
+    import mujoco
+
+    from hggd_sim.detectors.registry import load_policy
+    from hggd_sim.protocol.runner import run_config
+    from hggd_sim.task import load_task
+
+    out = tmp_path / "run"
+    RunStore.open(out, run_config(load_task("pile"), load_policy("random"), 0)).close()
+    env = json.loads((out / "config.json").read_text())["environment"]
+    assert env["mujoco"] == mujoco.__version__ and env["python"] == platform.python_version()
+    assert {"mink", "numpy", "scipy", "torch"} <= set(env) and env["numpy"] == np.__version__
+    assert env["torch_threads"] == 0  # the random policy does not use torch
+    assert RunConfig.from_dict(json.loads((out / "config.json").read_text())).environment == env
+
+
+def test_torch_threads_are_the_policys_then_the_workers_then_torchs(tmp_path):
+    from dataclasses import replace
+
+    import torch
+
+    from hggd_sim.detectors.registry import load_policy
+    from hggd_sim.protocol.runner import run_config, torch_threads
+    from hggd_sim.task import load_task
+
+    hggd = load_policy("hggd")
+    assert torch_threads(hggd) == torch.get_num_threads()  # hggd-sim run: this process's torch
+    assert torch_threads(hggd, worker_threads=1) == 1  # an experiment's workers: their share
+    pinned = replace(hggd, settings=replace(hggd.settings, threads=3))
+    assert torch_threads(pinned) == torch_threads(pinned, worker_threads=1) == 3  # the setting wins
+    assert torch_threads(load_policy("antipodal"), worker_threads=4) == 0
+    config = run_config(load_task("pile"), hggd, 0, worker_threads=1)
+    assert config.environment["torch_threads"] == 1
+    assert config.environment["torch"] == torch.__version__
+
+
+def test_a_run_made_with_other_versions_is_not_resumed(tmp_path):
+    from hggd_sim.protocol.store import current_environment
+
+    out = tmp_path / "run"
+    ours = RunConfig(**{**CONFIG.to_dict(), "environment": current_environment(0)})
+    RunStore.open(out, ours).close()
+    RunStore.open(out, ours).close()  # the same versions: resumes
+    other = {**ours.environment, "mujoco": "4.1.0"}
+    with pytest.raises(RunConfigMismatch) as err:
+        RunStore.open(out, RunConfig(**{**CONFIG.to_dict(), "environment": other}))
+    assert err.value.field == "environment.mujoco"
+    message = str(err.value)
+    assert "field 'environment.mujoco'" in message and "do not mix" in message
+    assert f"stored {ours.environment['mujoco']!r}, requested '4.1.0'" in message
+    threads = {**ours.environment, "torch_threads": 2}
+    with pytest.raises(RunConfigMismatch, match="stored 0, requested 2") as err:
+        RunStore.open(out, RunConfig(**{**CONFIG.to_dict(), "environment": threads}))
+    assert err.value.field == "environment.torch_threads"
+    # A settings difference is named before the environment's.
+    both = RunConfig(**{**CONFIG.to_dict(), "seed": 3, "environment": other})
+    with pytest.raises(RunConfigMismatch, match="also differs: environment.mujoco") as err:
+        RunStore.open(out, both)
+    assert err.value.field == "seed"
+
+
+def test_a_run_made_before_the_environment_was_recorded_resumes(tmp_path):
+    from hggd_sim.protocol.store import current_environment
+
+    out = unbroken_run(tmp_path)
+    stored = json.loads((out / "config.json").read_text())
+    assert "environment" not in stored  # as every committed cell's config.json
+    old = RunConfig.from_dict(stored)
+    assert old.environment == {} and old.to_dict() == stored
+    ours = RunConfig(**{**CONFIG.to_dict(), "environment": current_environment(0)})
+    with RunStore.open(out, ours) as store:  # any versions: which ones made it is not known
+        assert store.recovery.resumed and len(store.recovery.finished) == N_EPISODES
+    assert json.loads((out / "config.json").read_text()) == stored  # left as it was
+    other = RunConfig(**{**ours.to_dict(), "seed": 1})
+    with pytest.raises(RunConfigMismatch) as err:  # the other fields are still compared
+        RunStore.open(out, other)
+    assert err.value.field == "seed"
+
+
 def test_a_foreign_directory_is_refused(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(RunDirectoryError, match="notes.txt"):
@@ -390,3 +471,9 @@ def test_run_config_validation():
     assert RunConfig.from_dict(c.to_dict()) == c
     with pytest.raises(ConfigError, match="field 'policy_settings': missing"):
         RunConfig.from_dict({"task": "pile", "policy": "oracle", "seed": 0, "task_settings": {}})
+    with pytest.raises(ConfigError, match="field 'colour': unknown field"):
+        RunConfig.from_dict({**c.to_dict(), "colour": "red"})
+    with pytest.raises(ConfigError, match="field 'environment': must be a mapping"):
+        RunConfig("pile", "oracle", 0, environment=["mujoco"])
+    e = RunConfig("pile", "oracle", 0, environment={"mujoco": "4.0.1", "torch_threads": 0})
+    assert RunConfig.from_dict(e.to_dict()) == e and e.to_dict()["environment"]["mujoco"] == "4.0.1"

@@ -10,9 +10,11 @@ per-episode function (:func:`hggd_sim.experiments.runner.episode_rows`) for each
 index it is handed. The driver alone writes the returned rows into the cell's
 :class:`~hggd_sim.protocol.store.RunStore`, in episode order: an episode that finishes
 early waits in memory until every episode before it is written. The files therefore hold
-the rows of a 1-worker run, in the same order; only the timing fields differ. Resume is the
-store's: finished episodes are skipped, and a killed run loses at most the episodes that
-were waiting in memory.
+the rows of a 1-worker run, in the same order; only the timing fields differ. For a torch
+policy such as HGGD that holds only where the 1-worker run used one torch thread too, as an
+actor does on its one CPU (config.json's ``environment`` records it). Resume is the store's:
+finished episodes are skipped, and a killed run loses at most the episodes that were
+waiting in memory.
 
 Every node of a cluster needs hggd-sim installed (the same version, with its assets). Rows
 equal a local run's only where MuJoCo gives bitwise the same physics on the node's CPU.
@@ -24,6 +26,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import sys
 from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -34,7 +37,7 @@ from hggd_sim.errors import HggdSimError
 from hggd_sim.experiments.runner import Cell, append_episode_rows, episode_rows, episode_setup
 from hggd_sim.protocol.metrics import Summary
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
-from hggd_sim.protocol.runner import run_config
+from hggd_sim.protocol.runner import run_config, torch_threads
 from hggd_sim.protocol.store import RunDirectoryError, RunStore, episode_seed
 from hggd_sim.task import TaskSpec
 
@@ -110,6 +113,8 @@ class EpisodeWorker:
 
     def __init__(self, task: TaskSpec, policy: PolicySpec) -> None:
         self._setup = episode_setup(task, policy)
+        if "torch" in sys.modules:  # the actor holds one CPU: one torch thread, as its config records
+            sys.modules["torch"].set_num_threads(torch_threads(policy, 1) or 1)
 
     def run(self, episode: int, seed: int) -> tuple[list[AttemptRecord], EpisodeRecord]:
         return episode_rows(self._setup, episode, seed)
@@ -142,7 +147,7 @@ def run_cell_ray(
         raise HggdSimError(f"workers must be at least 1, got {workers}")
     if (cell.out / "config.json").exists() and not resume:
         raise RunDirectoryError(f"{cell.out} already holds a run: pass --resume to continue it")
-    with RunStore.open(cell.out, run_config(cell.task, cell.policy, seed)) as store:
+    with RunStore.open(cell.out, run_config(cell.task, cell.policy, seed, worker_threads=1)) as store:
         todo = store.remaining(episodes)
         if not todo:
             return store.write_summary()

@@ -154,6 +154,13 @@ def render_markdown(
                 "(`protocol` in config.json) and are not comparable; rerun the older ones.",
                 "",
             ]
+        mixed = _mixed_versions(cells)
+        if mixed:
+            lines += [
+                f"**Note:** these cells were made with different {' and '.join(mixed)} versions "
+                "(`environment` in config.json), which give other numbers; see constraints.txt.",
+                "",
+            ]
     outcomes = [o.value for o in Outcome]
     lines += ["## Failure breakdown", "", "Attempt rows per outcome (all rows, no_grasp included).", ""]
     lines += ["| task | policy | " + " | ".join(outcomes) + " |", "|---|---|" + "---|" * len(outcomes)]
@@ -232,6 +239,16 @@ def plot_outcomes(runs: list[RunResult], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _mixed_versions(cells: list[RunResult]) -> list[str]:
+    """The packages (mujoco, torch) recorded at more than one version among ``cells``; cells
+    that did not record their environment are left out, and torch is compared only between
+    cells whose policy ran on torch (``torch_threads`` > 0)."""
+    envs = [r.config.environment for r in cells if r.config.environment]
+    mujoco = {e.get("mujoco") for e in envs}
+    torch = {e.get("torch") for e in envs if e.get("torch_threads")}
+    return [name for name, seen in (("mujoco", mujoco), ("torch", torch)) if len(seen) > 1]
 
 
 def _is_privileged(config: RunConfig) -> bool | None:

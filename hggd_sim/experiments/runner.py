@@ -9,7 +9,10 @@ is handed and returns that episode's attempt and episode records; the parent alo
 them into the run store, an episode's attempt rows then its episode row, as each episode
 finishes. An episode is finished only once its episode row is written, so a killed
 experiment resumes (``resume=True``) without losing or duplicating a finished episode.
-Rows are in completion order; their content does not depend on the number of workers.
+Rows are in completion order; their content does not depend on the number of workers,
+except for a torch policy such as HGGD: each worker runs torch on its share of the cores
+(:func:`worker_torch_threads`), and its results change with torch's thread count (recorded
+in config.json's ``environment``).
 
 With ``ray_address`` set, the same per-episode function (:func:`episode_rows`) runs in Ray
 actors instead (:mod:`hggd_sim.experiments.ray_backend`, Ray an optional extra).
@@ -30,7 +33,7 @@ from hggd_sim.experiments.spec import ExperimentSpec
 from hggd_sim.protocol.episode import EpisodeSetup, run_episode
 from hggd_sim.protocol.metrics import Summary
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
-from hggd_sim.protocol.runner import RunRequest, run, run_config
+from hggd_sim.protocol.runner import RunRequest, run, run_config, torch_threads
 from hggd_sim.protocol.store import RunDirectoryError, RunStore, episode_seed
 from hggd_sim.scene.generate import ObjectPool
 from hggd_sim.task import TaskSpec, load_task
@@ -123,7 +126,8 @@ def run_cell(
 
     if (cell.out / "config.json").exists() and not resume:
         raise RunDirectoryError(f"{cell.out} already holds a run: pass --resume to continue it")
-    with RunStore.open(cell.out, run_config(cell.task, cell.policy, seed)) as store:
+    config = run_config(cell.task, cell.policy, seed, worker_threads=worker_torch_threads(workers))
+    with RunStore.open(cell.out, config) as store:
         todo = store.remaining(episodes)
         if not todo:
             return store.write_summary()
@@ -180,11 +184,18 @@ def append_episode_rows(store: RunStore, attempts: list[AttemptRecord], record: 
 _SETUP: EpisodeSetup | None = None
 
 
+def worker_torch_threads(workers: int) -> int:
+    """The torch threads of each of ``workers`` worker processes: the cores shared out (the
+    policy's own ``threads``, where set, wins: :func:`~hggd_sim.protocol.runner.torch_threads`)."""
+    return max(1, (os.cpu_count() or 1) // workers)
+
+
 def _init_worker(task: TaskSpec, policy: PolicySpec, workers: int = 1) -> None:
     global _SETUP
     _SETUP = episode_setup(task, policy)
     if "torch" in sys.modules:  # a torch detector (hggd): share the cores, do not oversubscribe
-        sys.modules["torch"].set_num_threads(max(1, (os.cpu_count() or 1) // workers))
+        share = worker_torch_threads(workers)
+        sys.modules["torch"].set_num_threads(torch_threads(policy, share) or share)
 
 
 def _worker_episode(episode: int, seed: int) -> tuple[list[AttemptRecord], EpisodeRecord]:

@@ -14,7 +14,7 @@ from hggd_sim.config import to_table
 from hggd_sim.detectors.registry import PolicySpec, make_detector, policy_settings_dict
 from hggd_sim.protocol.episode import EpisodeSetup, run_episode
 from hggd_sim.protocol.metrics import Summary
-from hggd_sim.protocol.store import RunConfig, RunDirectoryError, RunStore
+from hggd_sim.protocol.store import RunConfig, RunDirectoryError, RunStore, current_environment
 from hggd_sim.scene.generate import ObjectPool
 from hggd_sim.task import TaskSpec
 
@@ -32,10 +32,34 @@ class RunRequest:
     resume: bool = False
 
 
-def run_config(task: TaskSpec, policy: PolicySpec, seed: int) -> RunConfig:
+def torch_threads(policy: PolicySpec, worker_threads: int | None = None) -> int:
+    """The intra-op threads torch runs ``policy``'s detector with, as a run records them.
+
+    0 for a policy whose settings have no ``threads`` field (torch's detectors have one,
+    :class:`~hggd_sim.detectors.hggd.detector.HggdSettings`): its results do not depend on
+    torch. Otherwise the policy's ``threads`` if nonzero (the detector sets it), else
+    ``worker_threads`` (what each worker process of an experiment sets), else the number
+    torch uses in this process, which runs the episodes (torch is imported for it, as the
+    detector is about to).
+    """
+    threads = getattr(policy.settings, "threads", None)
+    if isinstance(threads, bool) or not isinstance(threads, int):
+        return 0
+    if threads > 0:
+        return threads
+    if worker_threads is not None:
+        return worker_threads
+    import torch
+
+    return torch.get_num_threads()
+
+
+def run_config(task: TaskSpec, policy: PolicySpec, seed: int, worker_threads: int | None = None) -> RunConfig:
     """The run's config; its task settings also name the gripper model every collision test
     uses (``gripper``, :data:`hggd_sim.grasp.gripper.GEOMETRY_DIGEST`), which is code, not a
-    setting, so that a run made with other gripper boxes is not resumed."""
+    setting, so that a run made with other gripper boxes is not resumed; its ``environment``
+    holds the package versions and :func:`torch_threads` (``worker_threads``: the torch
+    threads each worker process sets, None where this process runs the episodes)."""
     from hggd_sim.grasp.gripper import GEOMETRY_DIGEST
 
     settings = to_table(task)
@@ -47,6 +71,7 @@ def run_config(task: TaskSpec, policy: PolicySpec, seed: int) -> RunConfig:
         seed=seed,
         task_settings=settings,
         policy_settings=policy_settings_dict(policy),
+        environment=current_environment(torch_threads(policy, worker_threads)),
     )
 
 

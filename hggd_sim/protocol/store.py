@@ -1,7 +1,8 @@
 """The run directory of ``hggd-sim run --out DIR``, its resume semantics and episode seeds.
 
 Layout:
-    config.json       the resolved task, policy and seed (:class:`RunConfig`);
+    config.json       the resolved task, policy and seed, and the package versions
+                      (:class:`RunConfig`);
     attempts.jsonl    one :class:`AttemptRecord` per line, append-only;
     episodes.jsonl    one :class:`EpisodeRecord` per line, append-only;
     summary.json      the :class:`Summary` of the finished episodes, rewritten atomically;
@@ -16,8 +17,10 @@ episodes are dropped (both files are rewritten atomically when anything is dropp
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
+import platform
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,7 +65,34 @@ LATER_FIELDS = {
     "task_settings.scene.decomposition.preprocess_mode": "auto",
     # Runs made before the gripper model was recorded used one box per follower link.
     "task_settings.gripper": EARLIER_GEOMETRY,
+    # Runs made before the environment was recorded (every cell of experiments/results/ up
+    # to then) resume with any versions: which ones made them is not known.
+    "environment": UNRECORDED,
 }
+#: The packages whose versions decide a run's numbers, recorded in its config.json
+#: (``environment``); constraints.txt pins the versions the committed results were made with.
+ENVIRONMENT_PACKAGES = ("mujoco", "mink", "numpy", "scipy", "torch")
+
+
+def current_environment(torch_threads: int = 0) -> dict[str, Any]:
+    """What a run records as its ``environment``: the versions of python and of
+    :data:`ENVIRONMENT_PACKAGES` (read from the installed metadata, so nothing is imported;
+    a package that is not installed is left out), and ``torch_threads``, the intra-op
+    threads torch runs the policy with (0: the policy does not use torch).
+
+    Both decide the numbers: mujoco 4.1.0 gives other results than 4.0.1, and HGGD's results
+    change with torch's thread count (the order of float reductions changes).
+    """
+    env: dict[str, Any] = {"python": platform.python_version()}
+    for name in ENVIRONMENT_PACKAGES:
+        try:
+            env[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    if isinstance(torch_threads, bool) or not isinstance(torch_threads, int) or torch_threads < 0:
+        raise ValueError(f"torch_threads must be a non-negative int, got {torch_threads!r}")
+    env["torch_threads"] = torch_threads
+    return env
 
 
 def episode_seed(run_seed: int, index: int) -> int:
@@ -105,6 +135,9 @@ class RunConfig:
         task_settings: the resolved task settings, JSON-able (normalised through JSON).
         policy_settings: the resolved policy settings, JSON-able.
         protocol: the version of the episode rules (:data:`PROTOCOL_VERSION`).
+        environment: the package versions and torch threads (:func:`current_environment`);
+            empty when not recorded (configs written before the field; left out of
+            :meth:`to_dict` then).
     Keep the number of episodes out of the settings so that a run can be extended.
     """
 
@@ -114,6 +147,7 @@ class RunConfig:
     task_settings: Mapping[str, Any] = field(default_factory=dict)
     policy_settings: Mapping[str, Any] = field(default_factory=dict)
     protocol: int = PROTOCOL_VERSION
+    environment: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("task", "policy"):
@@ -124,7 +158,7 @@ class RunConfig:
         except ValueError as e:
             raise ConfigError("run config", "seed", str(e)) from None
         object.__setattr__(self, "seed", int(self.seed))
-        for name in ("task_settings", "policy_settings"):
+        for name in ("task_settings", "policy_settings", "environment"):
             try:
                 normalised = json.loads(json.dumps(getattr(self, name), allow_nan=False))
             except (TypeError, ValueError) as e:
@@ -136,7 +170,7 @@ class RunConfig:
             raise ConfigError("run config", "protocol", f"must be a positive int, got {self.protocol!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "task": self.task,
             "policy": self.policy,
             "seed": self.seed,
@@ -144,11 +178,16 @@ class RunConfig:
             "policy_settings": dict(self.policy_settings),
             "protocol": self.protocol,
         }
+        if self.environment:
+            out["environment"] = dict(self.environment)
+        return out
 
     @staticmethod
     def from_dict(data: Mapping[str, Any], source: str = "run config") -> RunConfig:
-        expected = {"task", "policy", "seed", "task_settings", "policy_settings", "protocol"}
-        data = {"protocol": UNVERSIONED_PROTOCOL, **data}
+        """The config of a config.json; ``protocol`` and ``environment`` may be missing (a
+        file written before they were recorded: version 1, environment unrecorded)."""
+        expected = {"task", "policy", "seed", "task_settings", "policy_settings", "protocol", "environment"}
+        data = {"protocol": UNVERSIONED_PROTOCOL, "environment": {}, **data}
         missing, unknown = sorted(expected - set(data)), sorted(set(data) - expected)
         if missing:
             raise ConfigError(source, missing[0], "missing")
@@ -400,15 +439,21 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
             f"code runs version {config.protocol}; results of different rules do not mix, use "
             "another --out directory",
         )
+    # Settings first: the environment matters only for the same config.
+    diffs.sort(key=lambda d: d.split(".")[0] == "environment")
     if diffs:
         first = diffs[0]
         also = f" (also differs: {', '.join(diffs[1:])})" if len(diffs) > 1 else ""
-        raise RunConfigMismatch(
-            str(path),
-            first,
-            f"stored {_stored_value(stored, first)!r}, requested {lookup_dotted(requested, first)!r}; "
-            f"a run resumes only with the same config, use another --out directory{also}",
-        )
+        values = f"stored {_stored_value(stored, first)!r}, requested {lookup_dotted(requested, first)!r}"
+        if first.split(".")[0] == "environment":
+            why = (
+                "the run was made with other package versions or torch threads (its config.json's "
+                "environment) and results of different versions do not mix: resume it where they "
+                "match (constraints.txt pins the committed results' versions), or use another --out directory"
+            )
+        else:
+            why = "a run resumes only with the same config, use another --out directory"
+        raise RunConfigMismatch(str(path), first, f"{values}; {why}{also}")
 
 
 def _as_before(stored: dict, requested: dict, dotted: str) -> bool:
