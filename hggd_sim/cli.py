@@ -209,6 +209,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_diagnose(args: argparse.Namespace) -> int:
+    from hggd_sim.protocol.diagnose import diagnose, format_diagnosis
+
+    episodes = None if args.episodes is None else [int(e) for e in args.episodes.split(",") if e.strip()]
+    print(format_diagnosis(diagnose(Path(args.dir), args.object, episodes, args.threads)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hggd-sim", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
@@ -231,6 +239,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue a killed run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("diagnose", help="replay a run's attempts on one object and say why they failed")
+    p.add_argument("dir", help="a run directory (hggd-sim run --out, or one cell of an experiment)")
+    p.add_argument("--object", required=True, help="object name as in attempts.jsonl, e.g. 065-j_cups")
+    p.add_argument("--episodes", help="only these episodes, comma-separated")
+    p.add_argument(
+        "--threads", type=int, default=0, help="torch threads (for a run whose config.json lacks them)"
+    )
+    p.set_defaults(func=cmd_diagnose)
 
     p = sub.add_parser("view", help="open a recording (.rrd) in the rerun viewer")
     p.add_argument("file")

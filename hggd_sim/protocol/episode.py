@@ -21,6 +21,7 @@ from hggd_sim.detectors.base import Detector
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp, EndReason, EpisodeRecord
+from hggd_sim.render.observation import Observation
 from hggd_sim.render.observer import Observer
 from hggd_sim.robot.execute import ExecutionOptions, ExecutionResult, GraspExecutor
 from hggd_sim.robot.outcomes import on_table
@@ -100,11 +101,15 @@ def run_episode(
     episode_seed: int,
     on_attempt: Callable[[AttemptRecord], None],
     recording: str | None = None,
+    inspect: Callable[[Scene, Observation, Grasps], None] | None = None,
 ) -> EpisodeRecord:
     """Run one episode; each attempt row is handed to ``on_attempt`` as soon as it ends.
 
     The scene seed is the episode seed; the detector and the depth noise draw from their
     own streams spawned from it, so an episode replays exactly on one machine.
+    ``inspect`` (diagnosis only, :mod:`hggd_sim.protocol.diagnose`) is called with the scene,
+    the observation and the detector's grasps before each attempt is executed; it must
+    not change the scene.
     """
     start = time.perf_counter()
     task, detector = setup.task, setup.detector
@@ -131,6 +136,8 @@ def run_episode(
                 obs = observer.observe(noise_rng, segmentation=detector.privileged)
                 grasps = detector.detect(obs if detector.privileged else obs.without_privileged(), detect_rng)
                 perception_s = time.perf_counter() - t0
+                if inspect is not None:
+                    inspect(scene, obs, grasps)
                 result = executor.attempt(scene.data, grasps)
                 outcome = result.outcome
                 obj = result.object_index if result.object_index >= 0 else None

@@ -171,6 +171,9 @@ class _CheckpointDetector:
 
         self.fused_nmg = FusedNMG(self.model.nmg) if self.settings.fused_nmg else None
         self.last_timings: dict[str, float] = {}
+        #: The network's grasps of the last call before the filters, checks and NMS (world
+        #: frame, predicted jaw widths unclipped), for diagnosis (:mod:`hggd_sim.protocol.diagnose`).
+        self.last_candidates: Grasps = Grasps.empty()
 
     def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
         """The subclass's ``_detect``, with NumPy's BLAS on one thread (:func:`single_thread_blas`)."""
@@ -191,6 +194,7 @@ class _CheckpointDetector:
         """Filters, the cloud collision check (on ``cloud_camera`` if given, else on every
         valid pixel) and NMS."""
         s = self.settings
+        self.last_candidates = Grasps(T, np.asarray(width, np.float64), np.asarray(score, np.float64))
         with timer.stage("filter"):
             contact = np.maximum(width - LABEL_WIDTH_MARGIN_M, MIN_WIDTH_M)
             width = np.clip(width, MIN_WIDTH_M, MAX_WIDTH_M)
