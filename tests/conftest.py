@@ -13,6 +13,16 @@ import trimesh  # noqa: E402
 
 #: The oracle policy at the default sampling density: the episode tests' fast detector.
 ORACLE_FAST = os.path.join(os.path.dirname(__file__), "data", "oracle-fast.toml")
+#: A task of 2-3 packed novel objects and at most 4 attempts: the end-to-end run tests' task.
+SMALL_TASK = """
+name = "small"
+[scene]
+layout = "packed"
+objects = "ycb-test"
+num_objects = [2, 3]
+[episode]
+max_attempts = 4
+"""
 
 
 @pytest.fixture(autouse=True)

@@ -5,22 +5,13 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import SMALL_TASK
 
 from hggd_sim.detectors.registry import load_policy
 from hggd_sim.protocol.diagnose import DiagnosisError, diagnose, format_diagnosis
 from hggd_sim.protocol.records import AttemptRecord
 from hggd_sim.protocol.runner import RunRequest, run
 from hggd_sim.task import load_task
-
-SMALL_TASK = """
-name = "small-diagnose"
-[scene]
-layout = "packed"
-objects = "ycb-test"
-num_objects = [2, 3]
-[episode]
-max_attempts = 4
-"""
 
 pytestmark = pytest.mark.slow
 

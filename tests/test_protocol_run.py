@@ -10,22 +10,12 @@ import sys
 import time
 
 import pytest
-from conftest import ORACLE_FAST
+from conftest import ORACLE_FAST, SMALL_TASK
 
 from hggd_sim.detectors.registry import load_policy
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
 from hggd_sim.protocol.runner import RunRequest, run
 from hggd_sim.task import load_task
-
-SMALL_TASK = """
-name = "small"
-[scene]
-layout = "packed"
-objects = "ycb-test"
-num_objects = [2, 3]
-[episode]
-max_attempts = 4
-"""
 
 
 @pytest.fixture(scope="module")
