@@ -17,7 +17,6 @@ Written files (into the folder, or ``out`` if given):
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,8 +29,8 @@ from hggd_sim.experiments.offline_results import (
 )
 from hggd_sim.protocol.metrics import Summary, summarize
 from hggd_sim.protocol.outcomes import Outcome
-from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
-from hggd_sim.protocol.store import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, RunConfig
+from hggd_sim.protocol.records import AttemptRecord
+from hggd_sim.protocol.store import CONFIG_FILE, EPISODES_FILE, RunConfig, read_finished
 
 REPORT_FILE = "report.md"
 SUCCESS_PNG = "success_rate.png"
@@ -75,11 +74,7 @@ def find_runs(root: Path) -> list[Path]:
 def load_run(path: Path) -> RunResult:
     """Read one run directory; attempt rows of unfinished episodes are dropped."""
     path = Path(path)
-    config = RunConfig.from_dict(json.loads((path / CONFIG_FILE).read_text()), str(path / CONFIG_FILE))
-    episodes = [EpisodeRecord.from_json(line) for line in _lines(path / EPISODES_FILE)]
-    finished = {e.episode for e in episodes}
-    attempts = [AttemptRecord.from_json(line) for line in _lines(path / ATTEMPTS_FILE)]
-    attempts = [a for a in attempts if a.episode in finished]
+    config, episodes, attempts = read_finished(path)
     summary = summarize(attempts, episodes, task=config.task, policy=config.policy, seed=config.seed)
     return RunResult(path, config, summary, _is_privileged(config), _object_failures(attempts))
 
@@ -270,15 +265,6 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _lines(path: Path) -> list[str]:
-    """Complete lines of a JSONL file (a truncated last line, a killed write, is dropped)."""
-    if not path.is_file():
-        return []
-    data = path.read_text(encoding="utf-8")
-    pieces = data.split("\n")
-    return [line for line in pieces[:-1] if line.strip()]
 
 
 def _ordered(items) -> list[str]:

@@ -22,7 +22,6 @@ simulation state and does not change the replay.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -30,10 +29,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from hggd_sim.config import lookup_dotted
 from hggd_sim.errors import HggdSimError
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp, EpisodeRecord
-from hggd_sim.protocol.store import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, RunConfig
+from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp
+from hggd_sim.protocol.store import CONFIG_FILE, RunDirectoryError, config_differences, read_finished
 
 
 class DiagnosisError(HggdSimError):
@@ -83,17 +84,6 @@ class _Seen:
     free: np.ndarray
 
 
-def read_run(run_dir: Path) -> tuple[RunConfig, list[AttemptRecord]]:
-    """The run's config and the attempt rows of its finished episodes."""
-    path = Path(run_dir) / CONFIG_FILE
-    if not path.exists():
-        raise DiagnosisError(f"{run_dir}: no {CONFIG_FILE}, not a run directory")
-    config = RunConfig.from_dict(json.loads(path.read_text(encoding="utf-8")), str(path))
-    finished = {EpisodeRecord.from_json(line).episode for line in _lines(Path(run_dir) / EPISODES_FILE)}
-    rows = [AttemptRecord.from_json(line) for line in _lines(Path(run_dir) / ATTEMPTS_FILE)]
-    return config, [r for r in rows if r.episode in finished]
-
-
 def diagnose(
     run_dir: Path, object_name: str, episodes: Iterable[int] | None = None, torch_threads: int = 0
 ) -> list[AttemptDiagnosis]:
@@ -115,7 +105,10 @@ def diagnose(
     from hggd_sim.scene.generate import ObjectPool
     from hggd_sim.task import TaskSpec
 
-    config, rows = read_run(run_dir)
+    try:
+        config, _, rows = read_finished(run_dir)
+    except RunDirectoryError as e:
+        raise DiagnosisError(str(e)) from None
     on_object = sorted({r.episode for r in rows if r.object_name == object_name})
     if episodes is not None:
         on_object = [e for e in on_object if e in set(episodes)]
@@ -130,7 +123,14 @@ def diagnose(
     policy = policy_from_table({k: stored[k] for k in keys}, source)
     threads = torch_threads or int(config.environment.get("torch_threads", 0))
     now = run_config(task, policy, config.seed, worker_threads=threads or None)
-    _check_same_settings(run_dir, config, now)
+    # The environment may differ (another machine): a replay that then diverges is flagged.
+    diffs = [d for d in config_differences(config.to_dict(), now) if d.split(".")[0] != "environment"]
+    if diffs:
+        raise DiagnosisError(
+            f"{run_dir}: the run's {diffs[0]} is {lookup_dotted(config.to_dict(), diffs[0])!r}, but its "
+            f"task and policy resolve to {lookup_dotted(now.to_dict(), diffs[0])!r} now (rules, code or "
+            "checkpoint changed since), so a replay would be another run"
+        )
     detector = make_detector(policy)
     if threads:
         import torch
@@ -187,7 +187,7 @@ def _diagnosis(row: AttemptRecord, again: AttemptRecord, seen: _Seen) -> Attempt
         if len(seen.labels) == 0 or len(grasps) == 0:
             return 0
         # Candidates wider than the gripper cover as the clipped grasp the filters would keep.
-        clipped = Grasps(grasps.T_world_grasp, np.minimum(grasps.width_m, 0.085), grasps.score)
+        clipped = Grasps(grasps.T_world_grasp, np.minimum(grasps.width_m, MAX_WIDTH_M), grasps.score)
         return int(np.sum(first_cover_rank(seen.labels, clipped) < len(grasps)))
 
     quality = free = None
@@ -255,24 +255,6 @@ def format_diagnosis(rows: list[AttemptDiagnosis]) -> str:
     return "\n".join(lines)
 
 
-def _check_same_settings(run_dir: Path, stored: RunConfig, now: RunConfig) -> None:
-    """Refuse a run whose task or policy resolve to other settings now (a field added since
-    the run was made counts as the same where the run had its earlier value)."""
-    from hggd_sim.config import differing_fields, lookup_dotted
-    from hggd_sim.protocol.store import LATER_FIELDS, UNRECORDED
-
-    a, b = stored.to_dict(), now.to_dict()
-    for name in ("task_settings", "policy_settings"):
-        for dotted in differing_fields({name: a[name]}, {name: b[name]}):
-            before = LATER_FIELDS.get(dotted, "<none>")
-            if lookup_dotted(a, dotted) == "<absent>" and before in (UNRECORDED, lookup_dotted(b, dotted)):
-                continue
-            raise DiagnosisError(
-                f"{run_dir}: the run's {dotted} is {lookup_dotted(a, dotted)!r}, but its task and policy "
-                f"resolve to {lookup_dotted(b, dotted)!r} now, so a replay would be another run"
-            )
-
-
 def _torch_threads(restore: int | None = None) -> int | None:
     """torch's intra-op threads (None without torch); with ``restore``, set them back: the
     label code may change them, and the replay must go on as the run did."""
@@ -284,9 +266,3 @@ def _torch_threads(restore: int | None = None) -> int | None:
     if restore is not None:
         torch.set_num_threads(restore)
     return torch.get_num_threads()
-
-
-def _lines(path: Path) -> list[str]:
-    if not path.exists():
-        return []
-    return [line for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]

@@ -422,15 +422,47 @@ def _read_jsonl(path: Path, parse: Callable[[str], _R]) -> tuple[list[_R], list[
     return records, lines, dropped
 
 
+def read_finished(
+    run_dir: str | os.PathLike[str],
+) -> tuple[RunConfig, list[EpisodeRecord], list[AttemptRecord]]:
+    """A run directory read without changing it: its config, the episode rows, and the
+    attempt rows of finished episodes (a truncated last line, a killed write, is skipped)."""
+    root = Path(run_dir)
+    path = root / CONFIG_FILE
+    if not path.is_file():
+        raise RunDirectoryError(f"{root}: no {CONFIG_FILE}, not a run directory")
+    config = RunConfig.from_dict(json.loads(path.read_text(encoding="utf-8")), str(path))
+    episodes = [EpisodeRecord.from_json(line) for line in _complete_lines(root / EPISODES_FILE)]
+    finished = {e.episode for e in episodes}
+    attempts = [AttemptRecord.from_json(line) for line in _complete_lines(root / ATTEMPTS_FILE)]
+    return config, episodes, [a for a in attempts if a.episode in finished]
+
+
+def _complete_lines(path: Path) -> list[str]:
+    if not path.is_file():
+        return []
+    return [line for line in path.read_text(encoding="utf-8").split("\n")[:-1] if line.strip()]
+
+
+def config_differences(stored: dict, config: RunConfig) -> list[str]:
+    """Dotted fields where a stored config.json (parsed) differs from ``config``; a field
+    added since the run was made (:data:`LATER_FIELDS`) counts only where the run's earlier
+    value differs from the requested one."""
+    if isinstance(stored, dict):
+        stored = {"protocol": UNVERSIONED_PROTOCOL, **stored}
+    requested = config.to_dict()
+    return [d for d in differing_fields(stored, requested) if not _as_before(stored, requested, d)]
+
+
 def _check_same_config(path: Path, config: RunConfig) -> None:
     try:
         stored = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as e:
         raise RunDirectoryError(f"{path}: cannot read the stored run config: {e}") from None
+    diffs = config_differences(stored, config)
     if isinstance(stored, dict):
         stored = {"protocol": UNVERSIONED_PROTOCOL, **stored}
     requested = config.to_dict()
-    diffs = [d for d in differing_fields(stored, requested) if not _as_before(stored, requested, d)]
     if "protocol" in diffs:  # named first: other differences matter only under the same rules
         raise RunConfigMismatch(
             str(path),
