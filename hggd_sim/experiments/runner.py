@@ -37,6 +37,7 @@ from hggd_sim.protocol.runner import RunRequest, run, run_config, torch_threads
 from hggd_sim.protocol.store import RunDirectoryError, RunStore, episode_seed
 from hggd_sim.scene.generate import ObjectPool
 from hggd_sim.task import TaskSpec, load_task
+from hggd_sim.workers import exit_with_parent
 
 
 @dataclass(frozen=True)
@@ -192,6 +193,7 @@ def worker_torch_threads(workers: int) -> int:
 
 def _init_worker(task: TaskSpec, policy: PolicySpec, workers: int = 1) -> None:
     global _SETUP
+    exit_with_parent()
     _SETUP = episode_setup(task, policy)
     if "torch" in sys.modules:  # a torch detector (hggd): share the cores, do not oversubscribe
         share = worker_torch_threads(workers)

@@ -49,6 +49,7 @@ from hggd_sim.labels.scene_labels import SceneLabelConfig, scene_labels
 from hggd_sim.labels.view_labels import ViewLabelConfig, view_labels, write_view_labels
 from hggd_sim.labels.views import ViewSampler, set_camera_pose
 from hggd_sim.objects.decompose import EARLIER_DEFAULTS, DecompositionParams
+from hggd_sim.workers import exit_with_parent
 
 TEST_OBJECTS = "ycb-test"
 LAYOUTS = ("pile", "packed")
@@ -248,7 +249,7 @@ def generate_dataset(spec: DatasetSpec, out: Path, workers: int = 1, progress: b
             bar.update(1)
     else:  # EGL contexts do not survive a fork: start workers fresh
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=exit_with_parent) as pool:
             futures = [pool.submit(_generate_in_worker, spec, k, str(out)) for k in todo]
             for future in as_completed(futures):
                 future.result()
