@@ -3,9 +3,10 @@
 ``hggd-sim experiment --workers N`` and ``hggd-sim dataset --workers N`` hand their work to a
 ``ProcessPoolExecutor``. When the parent is killed (SIGTERM, SIGKILL, a closed terminal),
 its workers are not: they are handed to init, finish the task they hold, and then wait
-forever for more, each holding its detector and its scenes (about 0.8 GB for ``hggd``).
-A resumed run then shares the cores with them. :func:`exit_with_parent`, run first in each
-worker's initializer, ends the worker within a second of its parent's death.
+forever for more, each holding its detector and its scenes (measured: 0.8 GB for
+``antipodal``, 1.4 GB for ``hggd``).
+A resumed run shares the cores with them while they finish. :func:`exit_with_parent`, run
+first in each worker's initializer, ends the worker within a second of its parent's death.
 
 Finished results are safe either way: experiment rows are written by the parent only, and
 a dataset worker marks a scene done only once it is written, so a resumed run starts an
