@@ -26,7 +26,6 @@ from __future__ import annotations
 import logging
 import os
 import socket
-import sys
 from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -34,10 +33,16 @@ from typing import Any
 
 from hggd_sim.detectors.registry import PolicySpec
 from hggd_sim.errors import HggdSimError
-from hggd_sim.experiments.runner import Cell, append_episode_rows, episode_rows, episode_setup
+from hggd_sim.experiments.runner import (
+    Cell,
+    append_episode_rows,
+    episode_rows,
+    episode_setup,
+    set_worker_torch_threads,
+)
 from hggd_sim.protocol.metrics import Summary
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
-from hggd_sim.protocol.runner import run_config, torch_threads
+from hggd_sim.protocol.runner import run_config
 from hggd_sim.protocol.store import RunDirectoryError, RunStore, episode_seed
 from hggd_sim.task import TaskSpec
 
@@ -113,8 +118,7 @@ class EpisodeWorker:
 
     def __init__(self, task: TaskSpec, policy: PolicySpec) -> None:
         self._setup = episode_setup(task, policy)
-        if "torch" in sys.modules:  # the actor holds one CPU: one torch thread, as its config records
-            sys.modules["torch"].set_num_threads(torch_threads(policy, 1) or 1)
+        set_worker_torch_threads(policy, 1)  # the actor holds one CPU
 
     def run(self, episode: int, seed: int) -> tuple[list[AttemptRecord], EpisodeRecord]:
         return episode_rows(self._setup, episode, seed)

@@ -191,13 +191,19 @@ def worker_torch_threads(workers: int) -> int:
     return max(1, (os.cpu_count() or 1) // workers)
 
 
+def set_worker_torch_threads(policy: PolicySpec, share: int) -> None:
+    """In a worker process given ``share`` cores, once its detector is built: torch's threads
+    as ``run_config(..., worker_threads=share)`` records them (the policy's own ``threads``
+    where set), so as not to oversubscribe the cores; nothing where torch is not loaded."""
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(torch_threads(policy, share) or share)
+
+
 def _init_worker(task: TaskSpec, policy: PolicySpec, workers: int = 1) -> None:
     global _SETUP
     exit_with_parent()
     _SETUP = episode_setup(task, policy)
-    if "torch" in sys.modules:  # a torch detector (hggd): share the cores, do not oversubscribe
-        share = worker_torch_threads(workers)
-        sys.modules["torch"].set_num_threads(torch_threads(policy, share) or share)
+    set_worker_torch_threads(policy, worker_torch_threads(workers))
 
 
 def _worker_episode(episode: int, seed: int) -> tuple[list[AttemptRecord], EpisodeRecord]:
