@@ -79,3 +79,15 @@ def test_a_run_whose_settings_no_longer_resolve_is_refused(small_run, tmp_path):
 def test_an_object_never_attempted_is_refused(small_run):
     with pytest.raises(DiagnosisError, match="no finished episode"):
         diagnose(small_run, "no-such-object")
+
+
+def test_episodes_may_be_any_iterable(small_run):
+    rows = [r for r in _rows(small_run) if r.object_name is not None]
+    by_object: dict[str, set[int]] = {}
+    for r in rows:
+        by_object.setdefault(r.object_name, set()).add(r.episode)
+    name, episodes = max(by_object.items(), key=lambda item: len(item[1]))
+    assert len(episodes) >= 2  # the run attempts some object in two episodes
+    chosen = sorted(episodes)[:2]
+    found = diagnose(small_run, name, episodes=(e for e in chosen))  # a generator, read once
+    assert sorted({d.episode for d in found}) == chosen

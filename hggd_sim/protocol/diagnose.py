@@ -111,16 +111,17 @@ def diagnose(
         raise DiagnosisError(str(e)) from None
     on_object = sorted({r.episode for r in rows if r.object_name == object_name})
     if episodes is not None:
-        on_object = [e for e in on_object if e in set(episodes)]
+        chosen = set(episodes)
+        on_object = [e for e in on_object if e in chosen]
     if not on_object:
         raise DiagnosisError(f"{run_dir}: no finished episode has an attempt on {object_name!r}")
     # The task and policy are rebuilt from the settings the run stored, not looked up by name.
     source = str(Path(run_dir) / CONFIG_FILE)
     task_table = {k: v for k, v in config.task_settings.items() if k != "gripper"}
     task = from_table(TaskSpec, task_table, source)
-    stored = config.policy_settings
-    keys = [k for k in ("name", "detector", "description", "settings") if k in stored]
-    policy = policy_from_table({k: stored[k] for k in keys}, source)
+    stored_policy = config.policy_settings
+    keys = [k for k in ("name", "detector", "description", "settings") if k in stored_policy]
+    policy = policy_from_table({k: stored_policy[k] for k in keys}, source)
     threads = torch_threads or int(config.environment.get("torch_threads", 0))
     now = run_config(task, policy, config.seed, worker_threads=threads or None)
     # The environment may differ (another machine): a replay that then diverges is flagged.
