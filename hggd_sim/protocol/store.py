@@ -448,10 +448,14 @@ def config_differences(stored: dict, config: RunConfig) -> list[str]:
     """Dotted fields where a stored config.json (parsed) differs from ``config``; a field
     added since the run was made (:data:`LATER_FIELDS`) counts only where the run's earlier
     value differs from the requested one."""
-    if isinstance(stored, dict):
-        stored = {"protocol": UNVERSIONED_PROTOCOL, **stored}
-    requested = config.to_dict()
+    stored, requested = _versioned(stored), config.to_dict()
     return [d for d in differing_fields(stored, requested) if not _as_before(stored, requested, d)]
+
+
+def _versioned(stored):
+    """A parsed config.json with the episode rules' version it has, or version 1 if it
+    predates the field."""
+    return {"protocol": UNVERSIONED_PROTOCOL, **stored} if isinstance(stored, dict) else stored
 
 
 def _check_same_config(path: Path, config: RunConfig) -> None:
@@ -460,9 +464,7 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
     except (OSError, json.JSONDecodeError) as e:
         raise RunDirectoryError(f"{path}: cannot read the stored run config: {e}") from None
     diffs = config_differences(stored, config)
-    if isinstance(stored, dict):
-        stored = {"protocol": UNVERSIONED_PROTOCOL, **stored}
-    requested = config.to_dict()
+    stored, requested = _versioned(stored), config.to_dict()
     if "protocol" in diffs:  # named first: other differences matter only under the same rules
         raise RunConfigMismatch(
             str(path),
