@@ -221,3 +221,33 @@ def test_hggd_falls_back_to_the_checked_grasps_when_the_finger_checks_leave_none
     obs.depth_m = _depth(0.13)
     assert centres_x(occlusion_band_m=0.015) == []
     assert centres_x(occlusion_band_m=0.015, fallback_to_unchecked=True) == [0.0, 0.15]
+
+
+def test_moved_grasps_rank_after_every_grasp_that_passed_in_place():
+    from types import SimpleNamespace
+
+    from hggd_sim.detectors.base import StageTimer
+    from hggd_sim.detectors.hggd.detector import rank_moved_last
+    from hggd_sim.transforms import invert
+
+    ranks = rank_moved_last(np.array([0.9, 0.2, 0.6]), np.array([True, False, True]))
+    assert np.allclose(ranks, [0.45, 0.6, 0.3])
+    # Two 40 mm grasps over 24 mm block tops (z = 0.06): A at x = 0 with a post at x = 45 mm
+    # inside its fully open right pad (it passes only moved 5 mm sideways), B at x = 0.15,
+    # clear where the network put it, with the lower score.
+    g = np.linspace(-0.012, 0.012, 5)
+    top = np.array([[x0 + x, y, 0.06] for x0 in (0.0, 0.15) for x in g for y in g])
+    post = np.array([[0.045, 0.0, z] for z in np.arange(0.046, 0.05 + 1e-9, 0.002)])
+    T_CW = invert(T_WC)
+    cloud = np.vstack([top, post])
+    cloud_camera = cloud @ T_CW[:3, :3].T + T_CW[:3, 3]
+    obs = SimpleNamespace(depth_m=_depth(0.0), K=K, T_world_camera=T_WC)
+    T = np.stack([make_T(DOWN, [x0, 0.0, 0.05]) for x0 in (0.0, 0.15)])
+
+    def ranked(**settings):
+        host = _opening_host(repair_side_m=0.005, **settings)
+        found = host._finish(obs, T, np.array([0.04, 0.04]), np.array([0.9, 0.5]), StageTimer(), cloud_camera)
+        return np.round(found.centers[:, 0], 3).tolist(), np.round(found.score, 3).tolist()
+
+    assert ranked() == ([0.005, 0.15], [0.9, 0.5])
+    assert ranked(rank_moved_last=True) == ([0.15, 0.005], [0.75, 0.45])

@@ -20,16 +20,18 @@
    moved, back along its approach or sideways along its closing axis in 5 mm steps,
    nearest move first, to the first pose that passes them all
    (:meth:`_CheckpointDetector._repair`; a failed grasp that a passing one of a higher score
-   would suppress in NMS is not tried). A grasp that still fails is dropped. If the finger
+   would suppress in NMS is not tried), and (``rank_moved_last``) ranked after every grasp
+   that passed unmoved. A grasp that still fails is dropped. If the finger
    checks leave no grasp, the grasps that passed the others are kept instead
    (``fallback_to_unchecked``);
-4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score, the best ``max_grasps``;
+4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score (or, with
+   ``rank_moved_last``, the unmoved grasps first), the best ``max_grasps``;
    with the finger checks on, each kept grasp then opens from its predicted width plus
    ``width_margin_m`` in 1 cm steps until its fingers pass them
    (:meth:`_CheckpointDetector._choose_opening`, timed under ``collision``).
 
-The ``hggd`` policy (``policies/hggd.toml``) turns the finger checks and the moves on;
-``hggd-paper`` is the network with the paper's post-processing only.
+The ``hggd`` policy (``policies/hggd.toml``) turns the finger checks, the moves and their
+ranking on; ``hggd-paper`` is the network with the paper's post-processing only.
 
 ``heatmap-4dof`` (:class:`Heatmap4DofDetector`) is the planar method HGGD improves on: the
 same GHM, no NMG. Each heatmap centre becomes a top-down grasp: approach straight down,
@@ -110,6 +112,10 @@ class HggdSettings:
             predicted width + ``width_margin_m``) rather than none, so that an episode does
             not end for want of a grasp. Off by default (runs made before it existed had it
             off); ``policies/hggd.toml`` and ``policies/hggd-clear.toml`` turn it on.
+        rank_moved_last: rank every grasp that passed the cloud checks only after a repair
+            move below every grasp that passed where the network put it (within each group,
+            by the NMG score; :func:`rank_moved_last`). The returned score is then that rank
+            score. Off by default; ``policies/hggd.toml`` turns it on.
         width_margin_m: added to each returned width (at most 85 mm) after the checks, which
             use the predicted width (see :meth:`_finish`).
         max_grasps: grasps returned at most.
@@ -128,6 +134,7 @@ class HggdSettings:
     repair_back_m: float = 0.0
     repair_side_m: float = 0.0
     fallback_to_unchecked: bool = False
+    rank_moved_last: bool = False
     width_margin_m: float = 0.02
     max_grasps: int = 50
     bf16: bool = True
@@ -213,8 +220,10 @@ class _CheckpointDetector:
                 world = crop_to_workspace(cloud_camera, obs.T_world_camera, s.cloud, s.limits)
             points = voxel_downsample(world, s.cloud.voxel_m)
             tree = cKDTree(points)
-            ok = self._cloud_clear(obs, T, width, points, tree)
-            moved, ok = self._repair(obs, T, width, score, ok, points, tree)
+            passed = self._cloud_clear(obs, T, width, points, tree)
+            moved, ok = self._repair(obs, T, width, score, passed, points, tree)
+            if s.rank_moved_last:
+                score = rank_moved_last(score, ok & ~passed)
             # The checks above used the predicted width: a grasp whose fingers would touch the
             # observed object at that width is mis-centred and is rejected. The jaws are then
             # asked to open wider than predicted, so that width errors do not put a finger
@@ -420,6 +429,15 @@ def _not_suppressed(T: np.ndarray, score: np.ndarray, ok: np.ndarray) -> np.ndar
     close = rotation_distance(T[f, :3, :3], T[g, :3, :3]) < DETECTOR_NMS.rotation_rad
     out[f[close]] = False
     return out
+
+
+def rank_moved_last(score: np.ndarray, moved: np.ndarray) -> np.ndarray:
+    """(N,) rank scores in [0, 1]: 0.5 + score / 2 for grasps kept where the network put
+    them, score / 2 for the moved ones, so that every moved grasp ranks (and meets NMS) after
+    every unmoved one, and each group keeps the NMG order. A moved grasp is a guess 5 mm off
+    the network's; the network's own pose, where it passes, is the better grasp."""
+    score = np.clip(np.asarray(score, dtype=np.float64), 0.0, 1.0)
+    return np.where(np.asarray(moved, dtype=bool), 0.5 * score, 0.5 + 0.5 * score)
 
 
 def repair_moves(back_m: float, side_m: float, step_m: float = REPAIR_STEP_M) -> list[tuple[float, float]]:
