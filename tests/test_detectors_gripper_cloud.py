@@ -251,3 +251,61 @@ def test_moved_grasps_rank_after_every_grasp_that_passed_in_place():
 
     assert ranked() == ([0.005, 0.15], [0.9, 0.5])
     assert ranked(rank_moved_last=True) == ([0.15, 0.005], [0.75, 0.45])
+
+
+def _disc(radius_m: float, z: float, step_m: float = 0.002) -> np.ndarray:
+    """Observed points on a horizontal disc (the top of an upside-down cup) about the origin."""
+    g = np.arange(-radius_m, radius_m + 1e-9, step_m)
+    xy = np.array([(x, y) for x in g for y in g if x * x + y * y <= radius_m**2])
+    return np.column_stack([xy, np.full(len(xy), z)])
+
+
+def test_a_grasp_near_the_edge_of_an_object_slides_towards_its_middle():
+    from scipy.spatial import cKDTree
+
+    from hggd_sim.detectors.hggd.detector import centring_shifts
+
+    # An 80 mm disc at z = 0.06, top-down grasps 1 cm into it closing along world x; grasp z
+    # is world -y, so a chord 30 mm off the axis (world y = 0.03) must slide by +z.
+    disc = _disc(0.04, 0.06)
+    tree = cKDTree(disc)
+
+    def shift(y0: float, points=disc, tree=tree) -> float:
+        T = make_T(DOWN, [0.0, y0, 0.05])[None]
+        return float(centring_shifts(T, np.array([0.08]), points, tree, 0.03, 0.01)[0])
+
+    # The disc ends 10 mm inside the 30 mm window on one side: the middle of the seen extent
+    # is 10 mm from the grasp, towards the axis.
+    assert shift(0.03) == pytest.approx(0.01, abs=1e-3)
+    assert shift(-0.03) == pytest.approx(-0.01, abs=1e-3)
+    assert shift(0.035) == pytest.approx(0.01)  # 12.5 mm asked, 10 mm at most
+    assert shift(0.0) == 0.0  # across the diameter: the disc runs past both ends of the window
+    assert shift(0.012) == 0.0  # it ends only 2 mm inside the window: a 1 mm slide is not made
+    bar = disc[np.abs(disc[:, 1]) <= 0.006]  # a 12 mm bar: it ends inside on both sides
+    assert shift(0.002, bar, cKDTree(bar)) == 0.0
+    assert shift(0.2) == 0.0  # nothing between the pads
+
+
+def test_the_centring_setting_moves_the_returned_grasp_and_only_when_it_passes_there():
+    from types import SimpleNamespace
+
+    from hggd_sim.detectors.base import StageTimer
+    from hggd_sim.transforms import invert
+
+    disc = _disc(0.04, 0.06)
+    T_CW = invert(T_WC)
+    obs = SimpleNamespace(depth_m=_depth(0.0), K=K, T_world_camera=T_WC)
+    T = make_T(DOWN, [0.0, 0.03, 0.05])[None]
+
+    def centre_y(cloud, **settings):
+        host = _opening_host(**settings)
+        camera = cloud @ T_CW[:3, :3].T + T_CW[:3, 3]
+        found = host._finish(obs, T, np.array([0.08]), np.array([0.9]), StageTimer(), camera)
+        assert len(found) == 1
+        return round(float(found.centers[0, 1]), 4)
+
+    assert centre_y(disc) == 0.03
+    assert centre_y(disc, centre_window_m=0.03) == 0.02
+    # A post where the slid grasp's right finger would be: the grasp stays where it passed.
+    post = np.array([[0.045, 0.012, z] for z in np.arange(0.04, 0.07, 0.002)])
+    assert centre_y(np.vstack([disc, post]), centre_window_m=0.03) == 0.03

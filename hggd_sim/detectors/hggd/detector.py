@@ -21,7 +21,10 @@
    nearest move first, to the first pose that passes them all
    (:meth:`_CheckpointDetector._repair`; a failed grasp that a passing one of a higher score
    would suppress in NMS is not tried), and (``rank_moved_last``) ranked after every grasp
-   that passed unmoved. A grasp that still fails is dropped. If the finger
+   that passed unmoved. A grasp that still fails is dropped. Optionally
+   (``centre_window_m``), each passing grasp is then slid along its pads' width to the middle
+   of the observed object where the object ends beside it (:func:`centring_shifts`), if it
+   still passes every check there. If the finger
    checks leave no grasp, the grasps that passed the others are kept instead
    (``fallback_to_unchecked``);
 4. ``nms``: grasp NMS (3 cm / 30 degrees), ranked by the NMG score (or, with
@@ -68,7 +71,7 @@ from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.antipodal import AntipodalConfig
 from hggd_sim.grasp.collision import FingerBoxSpec, point_cloud_collisions
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.grasp.gripper import MAX_WIDTH_M, PAD_SIZE_M, fingertip_x_m
 from hggd_sim.grasp.nms import DETECTOR_NMS, grasp_nms, rotation_distance
 from hggd_sim.paths import ASSETS_DIR
 from hggd_sim.render.observation import Observation
@@ -76,6 +79,11 @@ from hggd_sim.render.observation import Observation
 OPENING_STEP_M = 0.01
 #: The grid of moves tried by :meth:`_CheckpointDetector._repair`.
 REPAIR_STEP_M = 0.005
+#: :func:`centring_shifts`: the least slide worth making, how far inside the window an object
+#: must end to count as ending there, and the observed points the pads must hold.
+CENTRE_MIN_SHIFT_M = 0.002
+CENTRE_EDGE_M = 0.003
+CENTRE_MIN_POINTS = 5
 DEFAULT_CHECKPOINT = ASSETS_DIR / "checkpoints" / "hggd.pt"
 MIN_WIDTH_M = 0.005
 #: The labels' jaw width is the contact distance plus this (AntipodalConfig.width_margin_m).
@@ -112,6 +120,15 @@ class HggdSettings:
             predicted width + ``width_margin_m``) rather than none, so that an episode does
             not end for want of a grasp. Off by default (runs made before it existed had it
             off); ``policies/hggd.toml`` and ``policies/hggd-clear.toml`` turn it on.
+        centre_window_m: if positive, every grasp that passed the cloud checks is slid along
+            its z axis (the width of the pads) towards the middle of the observed points
+            between the pads within this of it, where the object ends inside that window on
+            one side only, by at most ``centre_max_shift_m``; the slid grasp is kept only if
+            it passes every cloud check (:func:`centring_shifts`). NMG's centre refinement
+            leaves grasps on curved novel objects as chords near an edge, where the contacts
+            are too oblique to hold; this moves them towards the diameter. Off by default;
+            ``policies/hggd.toml`` sets 3 cm.
+        centre_max_shift_m: the longest slide of ``centre_window_m``.
         rank_moved_last: rank every grasp that passed the cloud checks only after a repair
             move below every grasp that passed where the network put it (within each group,
             by the NMG score; :func:`rank_moved_last`). The returned score is then that rank
@@ -135,6 +152,8 @@ class HggdSettings:
     repair_side_m: float = 0.0
     fallback_to_unchecked: bool = False
     rank_moved_last: bool = False
+    centre_window_m: float = 0.0
+    centre_max_shift_m: float = 0.01
     width_margin_m: float = 0.02
     max_grasps: int = 50
     bf16: bool = True
@@ -147,7 +166,14 @@ class HggdSettings:
             raise ConfigError("", "max_grasps", "must be at least 1")
         if self.threads < 0:
             raise ConfigError("", "threads", "must be >= 0")
-        for name in ("occlusion_band_m", "finger_clearance_m", "repair_back_m", "repair_side_m"):
+        for name in (
+            "occlusion_band_m",
+            "finger_clearance_m",
+            "repair_back_m",
+            "repair_side_m",
+            "centre_window_m",
+            "centre_max_shift_m",
+        ):
             if getattr(self, name) < 0:
                 raise ConfigError("", name, f"must be >= 0, got {getattr(self, name)}")
 
@@ -222,6 +248,8 @@ class _CheckpointDetector:
             tree = cKDTree(points)
             passed = self._cloud_clear(obs, T, width, points, tree)
             moved, ok = self._repair(obs, T, width, score, passed, points, tree)
+            if s.centre_window_m > 0:
+                moved = self._centre(obs, moved, width, ok, points, tree)
             if s.rank_moved_last:
                 score = rank_moved_last(score, ok & ~passed)
             # The checks above used the predicted width: a grasp whose fingers would touch the
@@ -310,6 +338,24 @@ class _CheckpointDetector:
         T[idx[g[first]]] = trial[first]
         ok[idx[g[first]]] = True
         return T, ok
+
+    def _centre(self, obs, T, width, ok, points, tree) -> np.ndarray:
+        """``T`` with each passing grasp (``ok``) slid by :func:`centring_shifts` where the
+        slid pose passes the execution filters and every cloud check (a copy)."""
+        s = self.settings
+        T = np.array(T, dtype=np.float64, copy=True)
+        idx = np.flatnonzero(ok)
+        shift = centring_shifts(T[idx], width[idx], points, tree, s.centre_window_m, s.centre_max_shift_m)
+        idx, shift = idx[shift != 0], shift[shift != 0]
+        if len(idx) == 0:
+            return T
+        trial = T[idx].copy()
+        trial[:, :3, 3] += shift[:, None] * trial[:, :3, 2]
+        good = execution_mask(trial, s.limits)
+        if good.any():
+            good[good] = self._cloud_clear(obs, trial[good], width[idx[good]], points, tree)
+        T[idx[good]] = trial[good]
+        return T
 
     def _choose_opening(self, obs, T, opening, points, tree) -> np.ndarray:
         """(N,) the narrowest opening, from ``opening`` up in steps of ``OPENING_STEP_M``,
@@ -438,6 +484,54 @@ def rank_moved_last(score: np.ndarray, moved: np.ndarray) -> np.ndarray:
     the network's; the network's own pose, where it passes, is the better grasp."""
     score = np.clip(np.asarray(score, dtype=np.float64), 0.0, 1.0)
     return np.where(np.asarray(moved, dtype=bool), 0.5 * score, 0.5 + 0.5 * score)
+
+
+def centring_shifts(
+    T: np.ndarray, width: np.ndarray, points: np.ndarray, tree: cKDTree, window_m: float, max_shift_m: float
+) -> np.ndarray:
+    """(N,) how far to slide each grasp along its z axis (the width of the pads) to centre it
+    on the observed object; 0 where it stays.
+
+    The points looked at are those the closing pads sweep, widened along z: grasp-frame x
+    within the pads' length behind the fingertips, |y| within half the jaw width ``width``,
+    |z| within ``window_m``. Where at least ``CENTRE_MIN_POINTS`` lie there and the object
+    ends inside the window (``CENTRE_EDGE_M`` short of it) on one side of z only, the grasp
+    is near that edge and the slide is to the middle of the points' z extent, at most
+    ``max_shift_m``; slides under ``CENTRE_MIN_SHIFT_M`` are not made. An object that ends
+    inside the window on both sides (a handle, a thin part) or on neither (a long face) leaves
+    the grasp where it is.
+
+    Args:
+        T: (N, 4, 4) world grasps; width: (N,) jaw widths, metres.
+        points: (M, 3) the observed cloud (world); tree: its KD-tree.
+    """
+    out = np.zeros(len(T))
+    if len(T) == 0 or window_m <= 0:
+        return out
+    width = np.asarray(width, dtype=np.float64)
+    tip = fingertip_x_m(width)
+    pad = PAD_SIZE_M[0]
+    middle = T[:, :3, 3] + T[:, :3, 0] * (tip - 0.5 * pad)[:, None]
+    radius = np.sqrt((0.5 * pad) ** 2 + (0.5 * width) ** 2 + window_m**2)
+    for i, near in enumerate(tree.query_ball_point(middle, radius)):
+        if len(near) < CENTRE_MIN_POINTS:
+            continue
+        P = (points[near] - T[i, :3, 3]) @ T[i, :3, :3]
+        inside = (
+            (P[:, 0] <= tip[i])
+            & (P[:, 0] >= tip[i] - pad)
+            & (np.abs(P[:, 1]) <= 0.5 * width[i])
+            & (np.abs(P[:, 2]) <= window_m)
+        )
+        if inside.sum() < CENTRE_MIN_POINTS:
+            continue
+        lo, hi = P[inside, 2].min(), P[inside, 2].max()
+        if (hi < window_m - CENTRE_EDGE_M) == (lo > -window_m + CENTRE_EDGE_M):
+            continue
+        shift = float(np.clip(0.5 * (lo + hi), -max_shift_m, max_shift_m))
+        if abs(shift) >= CENTRE_MIN_SHIFT_M:
+            out[i] = shift
+    return out
 
 
 def repair_moves(back_m: float, side_m: float, step_m: float = REPAIR_STEP_M) -> list[tuple[float, float]]:
