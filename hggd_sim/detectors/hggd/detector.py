@@ -33,8 +33,8 @@
    ``width_margin_m`` in 1 cm steps until its fingers pass them
    (:meth:`_CheckpointDetector._choose_opening`, timed under ``collision``).
 
-The ``hggd`` policy (``policies/hggd.toml``) turns the finger checks, the moves and their
-ranking on; ``hggd-paper`` is the network with the paper's post-processing only.
+The ``hggd`` policy (``policies/hggd.toml``) turns the finger checks, the moves, their
+ranking and the centring on; ``hggd-paper`` is the network with the paper's post-processing only.
 
 ``heatmap-4dof`` (:class:`Heatmap4DofDetector`) is the planar method HGGD improves on: the
 same GHM, no NMG. Each heatmap centre becomes a top-down grasp: approach straight down,
@@ -298,6 +298,14 @@ class _CheckpointDetector:
             ok[ok] = gripper_box_point_counts(T[ok], MAX_WIDTH_M, points, tree) == 0
         return ok
 
+    def _executable_and_clear(self, obs, T, width, points, tree, hggd: bool = True) -> np.ndarray:
+        """(N,) bool: the moved or slid grasps ``T`` pass the execution filters and the
+        cloud checks (:meth:`_cloud_clear`, ``hggd`` as there) at ``width``."""
+        ok = execution_mask(T, self.settings.limits)
+        if ok.any():
+            ok[ok] = self._cloud_clear(obs, T[ok], width[ok], points, tree, hggd=hggd)
+        return ok
+
     def _repair(self, obs, T, width, score, ok, points, tree):
         """Grasps that failed the cloud checks (``~ok``), moved to the nearest pose of
         :func:`repair_moves` that passes the execution filters and every cloud check
@@ -330,9 +338,7 @@ class _CheckpointDetector:
         g, m = np.nonzero(allowed)  # g ascending, m ascending within each g: nearest first
         trial = T[idx[g]].copy()
         trial[:, :3, 3] += side[m, None] * trial[:, :3, 1] - back[m, None] * trial[:, :3, 0]
-        good = execution_mask(trial, s.limits)
-        if good.any():
-            good[good] = self._cloud_clear(obs, trial[good], width[idx[g[good]]], points, tree, hggd=False)
+        good = self._executable_and_clear(obs, trial, width[idx[g]], points, tree, hggd=False)
         g, trial = g[good], trial[good]
         first = np.unique(g, return_index=True)[1]
         T[idx[g[first]]] = trial[first]
@@ -351,9 +357,7 @@ class _CheckpointDetector:
             return T
         trial = T[idx].copy()
         trial[:, :3, 3] += shift[:, None] * trial[:, :3, 2]
-        good = execution_mask(trial, s.limits)
-        if good.any():
-            good[good] = self._cloud_clear(obs, trial[good], width[idx[good]], points, tree)
+        good = self._executable_and_clear(obs, trial, width[idx], points, tree)
         T[idx[good]] = trial[good]
         return T
 
