@@ -79,7 +79,7 @@ def test_a_narrower_cone_keeps_to_it(box_scene):
 
 def test_an_empty_table_gives_no_grasp(box_scene):
     _, obs = box_scene
-    far_away = ExecutionLimits(workspace_center_xy=(0.6, 0.6), workspace_half_xy_m=(0.05, 0.05))
+    far_away = ExecutionLimits(workspace_xy_m=((0.55, 0.55), (0.65, 0.55), (0.65, 0.65), (0.55, 0.65)))
     detector = AntipodalDetector(AntipodalSettings(limits=far_away))
     g = detector.detect(obs, np.random.default_rng(0))
     assert len(g) == 0

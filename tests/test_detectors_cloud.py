@@ -42,12 +42,21 @@ def test_crop_removes_the_table_and_keeps_the_block():
     np.testing.assert_allclose(np.ptp(points[:, 0]), 19 * 0.46 / 100, rtol=1e-5)
 
 
-def test_crop_keeps_to_the_workspace_square():
+def test_crop_keeps_to_the_workspace_polygon_and_its_margin():
     obs = _top_down_obs()
-    small = ExecutionLimits(workspace_center_xy=(0.03, 0.0), workspace_half_xy_m=(0.02, 0.02))
+    small = ExecutionLimits(workspace_xy_m=((0.01, -0.02), (0.05, -0.02), (0.05, 0.02), (0.01, 0.02)))
     points = cropped_world_points(obs, CloudSettings(crop_margin_m=0.0), small)
     assert len(points) > 0
     assert np.all(np.abs(points[:, 0] - 0.03) <= 0.02 + 1e-6) and np.all(np.abs(points[:, 1]) <= 0.02 + 1e-6)
+    # A triangle keeps the block's points on its side of the diagonal x + y = 0; a margin
+    # widens it by that distance.
+    block = cropped_world_points(obs, CloudSettings(crop_margin_m=0.0), ExecutionLimits())
+    triangle = ExecutionLimits(workspace_xy_m=((-0.1, -0.1), (0.1, -0.1), (-0.1, 0.1)))
+    inside = cropped_world_points(obs, CloudSettings(crop_margin_m=0.0), triangle)
+    wider = cropped_world_points(obs, CloudSettings(crop_margin_m=0.01), triangle)
+    assert 0 < len(inside) < len(wider) < len(block)
+    assert np.all(inside[:, 0] + inside[:, 1] <= 1e-6)
+    assert np.all((wider[:, 0] + wider[:, 1]) / np.sqrt(2) <= 0.01 + 1e-6)
 
 
 def test_voxel_downsample_averages_each_voxel():

@@ -16,6 +16,7 @@ from hggd_sim.detectors.filters import (
     lowest_fingertip_z,
     table_free,
     table_height_m,
+    workspace_depth_m,
 )
 from hggd_sim.grasp.gripper import PAD_SIZE_M, fingertip_x_m
 from hggd_sim.transforms import make_T
@@ -28,6 +29,18 @@ def _grasp(R, center) -> np.ndarray:
     return make_T(np.asarray(R, float), np.asarray(center, float))[None]
 
 
+def test_workspace_depth_is_the_signed_distance_to_the_nearest_edge():
+    square = ExecutionLimits(workspace_xy_m=((0.0, 0.0), (0.2, 0.0), (0.2, 0.2), (0.0, 0.2)))
+    xy = np.array([[0.1, 0.1], [0.05, 0.1], [0.2, 0.1], [0.25, 0.1], [0.1, -0.03]])
+    np.testing.assert_allclose(workspace_depth_m(xy, square), [0.1, 0.05, 0.0, -0.05, -0.03], atol=1e-12)
+    # The default octagon: its slanted +x edges cut the corners a rectangle would keep.
+    limits = ExecutionLimits()
+    limits.validate()
+    inside = workspace_depth_m(np.array([[-0.39, 0.39], [0.24, 0.0], [0.15, 0.34], [0.0, 0.0]]), limits)
+    outside = workspace_depth_m(np.array([[0.25, 0.3], [0.2, 0.35], [0.3, 0.0], [-0.45, 0.0]]), limits)
+    assert np.all(inside > 0.0) and np.all(outside < 0.0)
+
+
 def test_angle_from_vertical():
     tilt = Rotation.from_euler("y", 40, degrees=True).as_matrix() @ TOP_DOWN
     T = np.concatenate([_grasp(TOP_DOWN, [0, 0, 0]), _grasp(HORIZONTAL, [0, 0, 0]), _grasp(tilt, [0, 0, 0])])
@@ -37,7 +50,7 @@ def test_angle_from_vertical():
 def test_execution_mask_cone_and_workspace():
     # A rectangle 0.1 m deep (x) and 0.2 m wide (y), centred at x = 0.1 m.
     limits = ExecutionLimits(
-        max_approach_deg=60.0, workspace_center_xy=(0.1, 0.0), workspace_half_xy_m=(0.05, 0.1)
+        max_approach_deg=60.0, workspace_xy_m=((0.05, -0.10), (0.15, -0.10), (0.15, 0.10), (0.05, 0.10))
     )
     tilt70 = Rotation.from_euler("y", 70, degrees=True).as_matrix() @ TOP_DOWN
     T = np.concatenate(
@@ -135,7 +148,14 @@ def test_table_height_is_the_lowest_box_point_and_moves_with_the_grasp():
 
 
 @pytest.mark.parametrize(
-    "bad", [{"max_approach_deg": 0.0}, {"workspace_half_xy_m": (0.2, -1.0)}, {"table_clearance_m": -0.1}]
+    "bad",
+    [
+        {"max_approach_deg": 0.0},
+        {"workspace_xy_m": [[0.0, 0.0], [0.1, 0.0]]},  # two vertices
+        {"workspace_xy_m": [[0.0, 0.0], [0.0, 0.1], [0.1, 0.0]]},  # clockwise
+        {"workspace_xy_m": [[0.0, 0.0], [0.2, 0.0], [0.2, 0.2], [0.1, 0.05], [0.0, 0.2]]},  # not convex
+        {"table_clearance_m": -0.1},
+    ],
 )
 def test_limits_validate(bad):
     from hggd_sim.config import from_table

@@ -86,6 +86,28 @@ def test_far_grasp_is_unreachable_and_leaves_the_state_alone(scene, data) -> Non
     assert data.time == before[3]
 
 
+def test_the_default_workspace_is_reached_straight_down_and_seen(scene, data) -> None:
+    """Vertices and edge middles of the detectors' default workspace polygon, 3 cm above the
+    table: the arm reaches them straight down at every yaw and the default camera sees them;
+    10 cm past its far (+x) edge it reaches none (the map: experiments/reach_map.py)."""
+    from hggd_sim.detectors.filters import ExecutionLimits
+    from hggd_sim.render.camera import CameraSpec
+
+    vertices, camera = np.asarray(ExecutionLimits().workspace_xy_m), CameraSpec()
+    T_camera_world = np.linalg.inv(camera.T_world_camera())
+    _, _, ex = scene
+    yaws = np.radians([0.0, 45.0, 90.0, 135.0])
+    for xy in np.concatenate([vertices, 0.5 * (vertices + np.roll(vertices, -1, axis=0))]):
+        for yaw in yaws:
+            plan = ex.plan(data, top_down_grasp((*xy, 0.03), yaw), 0.05)
+            assert plan.plan is not None, (xy, yaw, plan.reason)
+        p = T_camera_world[:3, :3] @ (*xy, 0.0) + T_camera_world[:3, 3]
+        u, v = (camera.K @ p)[:2] / p[2]
+        assert 0 <= u < camera.width and 0 <= v < camera.height, xy
+    beyond = (vertices[:, 0].max() + 0.1, 0.0, 0.03)
+    assert all(ex.plan(data, top_down_grasp(beyond, yaw), 0.05).plan is None for yaw in yaws)
+
+
 def test_a_pre_grasp_out_of_reach_when_raised_is_reached_directly(scene, data) -> None:
     _, _, ex = scene
     grasp = top_down_grasp((0.25, 0.0, 0.05))  # 87 cm from the base

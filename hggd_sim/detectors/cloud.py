@@ -1,9 +1,9 @@
 """The observed point cloud of a non-privileged detector: back-project, crop, voxelise, normals.
 
 Only the depth image, the intrinsics K and the camera pose are used (RGB is not). The crop
-keeps the workspace rectangle of :class:`ExecutionLimits`, widened by ``crop_margin_m`` so
+keeps the workspace polygon of :class:`ExecutionLimits`, widened by ``crop_margin_m`` so
 that objects across its border keep their far side (grasp centres must still lie inside
-the rectangle), above its table top (a real robot knows its table and workspace); that also
+the polygon), above its table top (a real robot knows its table and workspace); that also
 removes the table plane: points less than ``min_height_m`` above the table top go.
 """
 
@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hggd_sim.detectors.filters import ExecutionLimits
+from hggd_sim.detectors.filters import ExecutionLimits, workspace_depth_m
 from hggd_sim.errors import ConfigError
 from hggd_sim.render.observation import Observation
 from hggd_sim.render.pointcloud import depth_to_points
@@ -26,7 +26,7 @@ class CloudSettings:
     """How the observed cloud is prepared.
 
     Attributes:
-        crop_margin_m: the crop is the workspace rectangle widened by this on every side, metres.
+        crop_margin_m: the crop is the workspace polygon widened by this on every side, metres.
         min_height_m: points at most this far above the table top are dropped (the table).
         max_height_m: points higher than this above the table are dropped.
         voxel_m: side of the downsampling voxel, metres (one averaged point per voxel).
@@ -73,7 +73,7 @@ class ObservedCloud:
 
 
 def cropped_world_points(obs: Observation, settings: CloudSettings, limits: ExecutionLimits) -> np.ndarray:
-    """(N, 3) float64 world points of the valid pixels inside the workspace box."""
+    """(N, 3) float64 world points of the valid pixels inside the widened workspace polygon."""
     points, _ = depth_to_points(obs.depth_m, obs.K)
     return crop_to_workspace(points, obs.T_world_camera, settings, limits)
 
@@ -81,14 +81,12 @@ def cropped_world_points(obs: Observation, settings: CloudSettings, limits: Exec
 def crop_to_workspace(
     points_camera: np.ndarray, T_world_camera: np.ndarray, settings: CloudSettings, limits: ExecutionLimits
 ) -> np.ndarray:
-    """(N, 3) float64 world points of camera-frame points inside the workspace box."""
+    """(N, 3) float64 world points of camera-frame points inside the widened workspace polygon."""
     T = np.asarray(T_world_camera).astype(np.float32)
     world = np.asarray(points_camera, dtype=np.float32) @ T[:3, :3].T + T[:3, 3]
-    offset = world[:, :2] - np.asarray(limits.workspace_center_xy, dtype=np.float32)
-    half = np.asarray(limits.workspace_half_xy_m, dtype=np.float32) + settings.crop_margin_m
     height = world[:, 2] - limits.table_top_z
     keep = (
-        np.all(np.abs(offset) <= half, axis=1)
+        (workspace_depth_m(world[:, :2], limits) >= -settings.crop_margin_m)
         & (height > settings.min_height_m)
         & (height <= settings.max_height_m)
     )

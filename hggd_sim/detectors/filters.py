@@ -8,10 +8,13 @@ grasps for the same reasons:
 * the fingertips stay ``table_clearance_m`` above the table while closing: the 2F-85's
   fingertips advance up to 13 mm along the approach as the jaws close, so the tip depth
   is taken at the width where the pads meet the object (the contact width);
-* the grasp centre inside the workspace rectangle (a real robot knows its workspace): by
-  default 0.4 m deep (x) and 0.6 m wide (y), where the UR5e reaches a straight-down grasp
-  3 cm above the table from home (it reaches |y| <= 0.40 m for x <= 0.15 m, |y| <= 0.30 m
-  at x = 0.20 m and nothing past x = 0.25 m);
+* the grasp centre inside the workspace polygon on the table (a real robot knows its
+  workspace): by default the convex octagon :data:`DEFAULT_WORKSPACE_XY_M`, where the UR5e
+  (base at x = -0.62 m) reaches a straight-down grasp 2-3 cm above the table at every yaw of
+  the closing axis and the camera sees the table top. ``experiments/reach_map.py`` maps both:
+  straight down, the arm reaches -0.50 <= x <= 0.10 m at |y| <= 0.45 m, x = 0.20 m at
+  |y| <= 0.30 m and x = 0.25 m at |y| <= 0.15 m, nothing past x = 0.25 m; the camera sees the
+  table from x = -0.45 m to x = 0.25 m. Near the +x edge a grasp 8 cm up is out of reach;
 * no 2F-85 box below the table top, at the grasp width nor fully open
   (:func:`table_free`; a cropped cloud holds no table points to collide with).
 
@@ -29,6 +32,18 @@ from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.gripper import MAX_WIDTH_M, PAD_SIZE_M, fingertip_x_m, gripper_boxes
 from hggd_sim.scene.names import TABLE_TOP_Z
 
+#: Vertices (x, y) of the default workspace polygon, metres, counter-clockwise.
+DEFAULT_WORKSPACE_XY_M: tuple[tuple[float, float], ...] = (
+    (-0.40, -0.40),
+    (0.10, -0.40),
+    (0.20, -0.30),
+    (0.25, -0.15),
+    (0.25, 0.15),
+    (0.20, 0.30),
+    (0.10, 0.40),
+    (-0.40, 0.40),
+)
+
 
 @dataclass(frozen=True)
 class ExecutionLimits:
@@ -38,17 +53,15 @@ class ExecutionLimits:
         max_approach_deg: largest angle between the approach and straight down, degrees.
         table_top_z: height of the table top in the world, metres.
         table_clearance_m: the fingertips stay this far above the table top.
-        workspace_center_xy: centre of the workspace rectangle on the table, metres.
-        workspace_half_xy_m: half sides (x, y) of the rectangle that grasp centres must lie
-            in, metres.
+        workspace_xy_m: vertices (x, y) of the convex polygon on the table that grasp centres
+            must lie in, counter-clockwise, metres.
         pad_contact_margin_m: a lifted grasp keeps its contacts this far behind the fingertips.
     """
 
     max_approach_deg: float = 60.0
     table_top_z: float = TABLE_TOP_Z
     table_clearance_m: float = 0.003
-    workspace_center_xy: tuple[float, float] = (0.0, 0.0)
-    workspace_half_xy_m: tuple[float, float] = (0.2, 0.3)
+    workspace_xy_m: tuple[tuple[float, float], ...] = DEFAULT_WORKSPACE_XY_M
     pad_contact_margin_m: float = 0.005
 
     def validate(self) -> None:
@@ -56,11 +69,38 @@ class ExecutionLimits:
             raise ConfigError("", "max_approach_deg", f"must be in (0, 180], got {self.max_approach_deg}")
         if self.table_clearance_m < 0.0:
             raise ConfigError("", "table_clearance_m", "must be >= 0")
-        half = self.workspace_half_xy_m
-        if len(half) != 2 or min(half) <= 0.0:
-            raise ConfigError("", "workspace_half_xy_m", f"must be two positive half sides, got {half}")
+        _check_convex_polygon(self.workspace_xy_m, "workspace_xy_m")
         if self.pad_contact_margin_m < 0.0:
             raise ConfigError("", "pad_contact_margin_m", "must be >= 0")
+
+
+def _check_convex_polygon(vertices: tuple[tuple[float, float], ...], field: str) -> None:
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.isfinite(v).all():
+        raise ConfigError("", field, f"must be at least 3 finite (x, y) vertices, got {vertices}")
+    edge = np.roll(v, -1, axis=0) - v
+    turn = edge[:, 0] * np.roll(edge, -1, axis=0)[:, 1] - edge[:, 1] * np.roll(edge, -1, axis=0)[:, 0]
+    if np.any(np.linalg.norm(edge, axis=1) < 1e-6) or np.any(turn <= 0.0):
+        raise ConfigError(
+            "", field, f"must be a convex polygon with its vertices counter-clockwise, got {vertices}"
+        )
+
+
+def workspace_depth_m(xy: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
+    """(N,) signed distance of each point (N, 2) inside the workspace polygon from its nearest
+    edge line, metres: positive inside, negative outside (for a convex polygon, >= -d means
+    inside the polygon grown by d with mitred corners)."""
+    xy = np.asarray(xy).reshape(-1, 2)
+    dtype = xy.dtype if xy.dtype in (np.float32, np.float64) else np.float64
+    v = np.asarray(limits.workspace_xy_m, dtype=np.float64)
+    edge = np.roll(v, -1, axis=0) - v
+    inward = np.stack([-edge[:, 1], edge[:, 0]], axis=1) / np.linalg.norm(edge, axis=1, keepdims=True)
+    offset = np.einsum("ek,ek->e", v, inward)  # inward . p - offset is the distance to edge e
+    x, y = xy[:, 0].astype(dtype, copy=False), xy[:, 1].astype(dtype, copy=False)
+    depth = np.full(len(xy), np.inf, dtype=dtype)
+    for (nx, ny), c in zip(inward.astype(dtype), offset.astype(dtype)):
+        np.minimum(depth, x * nx + y * ny - c, out=depth)
+    return depth
 
 
 def angle_from_vertical(T_world_grasp: np.ndarray) -> np.ndarray:
@@ -119,12 +159,10 @@ def lift_to_clear_table(
 
 
 def execution_mask(T_world_grasp: np.ndarray, limits: ExecutionLimits) -> np.ndarray:
-    """(N,) bool, approach within the cone and centre within the workspace rectangle."""
+    """(N,) bool, approach within the cone and centre within the workspace polygon."""
     T = np.asarray(T_world_grasp, dtype=np.float64)
     cone = angle_from_vertical(T) <= np.radians(limits.max_approach_deg) + 1e-9
-    offset = T[:, :2, 3] - np.asarray(limits.workspace_center_xy)
-    inside = np.all(np.abs(offset) <= np.asarray(limits.workspace_half_xy_m), axis=1)
-    return cone & inside
+    return cone & (workspace_depth_m(T[:, :2, 3], limits) >= -1e-9)
 
 
 def table_height_m(

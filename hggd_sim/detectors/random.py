@@ -39,9 +39,9 @@ class RandomSettings:
         min_width_m, max_width_m: the width range, metres (within (0, 0.085]).
         max_depth_m: the centre lies up to this far past the surface point, metres.
         collision_filter: drop grasps that hit the observed cloud (off: the floor).
-        cloud: the crop, by default the workspace rectangle itself (voxel and normal settings
+        cloud: the crop, by default the workspace polygon itself (voxel and normal settings
             are unused).
-        limits: only the workspace rectangle and table height are used, for the crop.
+        limits: only the workspace polygon and table height are used, for the crop.
     """
 
     n_grasps: int = 50
