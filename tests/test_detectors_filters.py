@@ -154,6 +154,9 @@ def test_table_height_is_the_lowest_box_point_and_moves_with_the_grasp():
         {"workspace_xy_m": [[0.0, 0.0], [0.1, 0.0]]},  # two vertices
         {"workspace_xy_m": [[0.0, 0.0], [0.0, 0.1], [0.1, 0.0]]},  # clockwise
         {"workspace_xy_m": [[0.0, 0.0], [0.2, 0.0], [0.2, 0.2], [0.1, 0.05], [0.0, 0.2]]},  # not convex
+        {
+            "workspace_xy_m": [[1.0, 0.0], [-0.81, 0.59], [0.31, -0.95], [0.31, 0.95], [-0.81, -0.59]]
+        },  # a star
         {"table_clearance_m": -0.1},
     ],
 )

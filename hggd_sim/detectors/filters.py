@@ -14,7 +14,8 @@ grasps for the same reasons:
   the closing axis and the camera sees the table top. ``experiments/reach_map.py`` maps both:
   straight down, the arm reaches -0.50 <= x <= 0.10 m at |y| <= 0.45 m, x = 0.20 m at
   |y| <= 0.30 m and x = 0.25 m at |y| <= 0.15 m, nothing past x = 0.25 m; the camera sees the
-  table from x = -0.45 m to x = 0.25 m. Near the +x edge a grasp 8 cm up is out of reach;
+  table from x = -0.45 m to x = 0.25 m (on the +x edges a grasp 8 cm above the table is
+  out of reach, as it was at the earlier rectangle's +x corners);
 * no 2F-85 box below the table top, at the grasp width nor fully open
   (:func:`table_free`; a cropped cloud holds no table points to collide with).
 
@@ -79,8 +80,12 @@ def _check_convex_polygon(vertices: tuple[tuple[float, float], ...], field: str)
     if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.isfinite(v).all():
         raise ConfigError("", field, f"must be at least 3 finite (x, y) vertices, got {vertices}")
     edge = np.roll(v, -1, axis=0) - v
-    turn = edge[:, 0] * np.roll(edge, -1, axis=0)[:, 1] - edge[:, 1] * np.roll(edge, -1, axis=0)[:, 0]
-    if np.any(np.linalg.norm(edge, axis=1) < 1e-6) or np.any(turn <= 0.0):
+    after = np.roll(edge, -1, axis=0)
+    turn = edge[:, 0] * after[:, 1] - edge[:, 1] * after[:, 0]
+    # Convex and counter-clockwise: every turn is to the left, and they add up to one full
+    # turn (a star drawn with left turns only goes round twice).
+    total = np.arctan2(turn, np.einsum("ek,ek->e", edge, after)).sum()
+    if np.any(np.linalg.norm(edge, axis=1) < 1e-6) or np.any(turn <= 0.0) or abs(total - 2 * np.pi) > 1e-6:
         raise ConfigError(
             "", field, f"must be a convex polygon with its vertices counter-clockwise, got {vertices}"
         )
