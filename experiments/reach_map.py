@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from hggd_sim.detectors.filters import ExecutionLimits, workspace_depth_m  # noqa: E402
+from hggd_sim.grasp.codec import project, surface_depth_at  # noqa: E402
 from hggd_sim.grasp.frames import top_down_grasp  # noqa: E402
 from hggd_sim.protocol.episode import execution_options  # noqa: E402
 from hggd_sim.render.observer import Observer  # noqa: E402
@@ -37,6 +38,7 @@ from hggd_sim.robot.execute import GraspExecutor  # noqa: E402
 from hggd_sim.scene.generate import ObjectPool, build_scene  # noqa: E402
 from hggd_sim.scene.names import TABLE_TOP_Z  # noqa: E402
 from hggd_sim.task import load_task  # noqa: E402
+from hggd_sim.transforms import apply, invert  # noqa: E402
 
 YAWS_DEG = (0.0, 45.0, 90.0, 135.0)
 TILT_DEG = 30.0
@@ -54,15 +56,11 @@ def tilted(T: np.ndarray, tilt_deg: float, azimuth_deg: float) -> np.ndarray:
 
 def table_seen(depth_m: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray, xy: np.ndarray) -> bool:
     """Whether the table top at ``xy`` is inside the image and not hidden (2 cm tolerance)."""
-    T_camera_world = np.linalg.inv(T_world_camera)
-    p = T_camera_world[:3, :3] @ np.array([xy[0], xy[1], TABLE_TOP_Z]) + T_camera_world[:3, 3]
-    if p[2] <= 0.0:
+    p = apply(invert(T_world_camera), np.array([[xy[0], xy[1], TABLE_TOP_Z]]))
+    if p[0, 2] <= 0.0:
         return False
-    u, v = (K @ p)[:2] / p[2]
-    h, w = depth_m.shape
-    if not (0 <= round(u) < w and 0 <= round(v) < h):
-        return False
-    return abs(float(depth_m[round(v), round(u)]) - p[2]) < 0.02
+    u, v = project(p, K)
+    return abs(float(surface_depth_at(depth_m, u, v)[0]) - p[0, 2]) < 0.02
 
 
 def main() -> None:

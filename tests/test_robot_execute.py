@@ -91,19 +91,21 @@ def test_the_default_workspace_is_reached_straight_down_and_seen(scene, data) ->
     table: the arm reaches them straight down at every yaw and the default camera sees them;
     10 cm past its far (+x) edge it reaches none (the map: experiments/reach_map.py)."""
     from hggd_sim.detectors.filters import ExecutionLimits
+    from hggd_sim.grasp.codec import project
     from hggd_sim.render.camera import CameraSpec
+    from hggd_sim.transforms import apply, invert
 
     vertices, camera = np.asarray(ExecutionLimits().workspace_xy_m), CameraSpec()
-    T_camera_world = np.linalg.inv(camera.T_world_camera())
     _, _, ex = scene
     yaws = np.radians([0.0, 45.0, 90.0, 135.0])
-    for xy in np.concatenate([vertices, 0.5 * (vertices + np.roll(vertices, -1, axis=0))]):
+    checked = np.concatenate([vertices, 0.5 * (vertices + np.roll(vertices, -1, axis=0))])
+    for xy in checked:
         for yaw in yaws:
             plan = ex.plan(data, top_down_grasp((*xy, 0.03), yaw), 0.05)
             assert plan.plan is not None, (xy, yaw, plan.reason)
-        p = T_camera_world[:3, :3] @ (*xy, 0.0) + T_camera_world[:3, 3]
-        u, v = (camera.K @ p)[:2] / p[2]
-        assert 0 <= u < camera.width and 0 <= v < camera.height, xy
+    on_table = np.column_stack([checked, np.zeros(len(checked))])
+    u, v = project(apply(invert(camera.T_world_camera()), on_table), camera.K)
+    assert np.all((u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)), (u, v)
     beyond = (vertices[:, 0].max() + 0.1, 0.0, 0.03)
     assert all(ex.plan(data, top_down_grasp(beyond, yaw), 0.05).plan is None for yaw in yaws)
 
