@@ -25,11 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from hggd_sim.detectors.registry import load_policy, make_detector
-from hggd_sim.grasp.collision import gripper_hull_collisions
-from hggd_sim.grasp.gripper import BOX_NAMES, MAX_WIDTH_M, GripperBoxes, gripper_boxes
+from hggd_sim.grasp.gripper import GripperBoxes
+from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.labels.dataset import scene_dirs
 from hggd_sim.labels.evaluate import restore_scene, scene_views
-from hggd_sim.labels.metrics import SceneGeometry, collision_free
+from hggd_sim.labels.offline_metrics import SceneGeometry, collision_free
 from hggd_sim.scene import names
 from hggd_sim.transforms import invert
 
@@ -53,7 +54,7 @@ def shrunk(boxes: GripperBoxes, by_m: float) -> GripperBoxes:
 
 def where_touched(T, opening, hulls_eq, obs) -> Counter:
     """Sample points of the boxes inside some hull, counted by their place along the view ray."""
-    boxes = gripper_boxes(np.array([opening]))
+    boxes = ROBOTIQ_2F85.boxes(np.array([opening]))
     local = (boxes.center[0][:, None] + boxes.half_extent[0][:, None] * LATTICE).reshape(-1, 3)
     world = local @ T[:3, :3].T + T[:3, 3]
     inside = np.zeros(len(world), dtype=bool)
@@ -107,27 +108,27 @@ def main() -> None:
             T, width = pred.T_world_grasp, pred.width_m
             n_pred += len(pred)
             n_bad += int(np.count_nonzero(~free))
-            openings = (width, np.full(len(pred), MAX_WIDTH_M))
+            openings = (width, np.full(len(pred), ROBOTIQ_2F85.max_width_m))
             cleared = free.copy()
             for lo, mm in zip((0, *SHRINKS_MM), SHRINKS_MM):
                 ok = np.ones(len(pred), dtype=bool)
                 for opening in openings:
-                    boxes = shrunk(gripper_boxes(opening), mm / 1000.0)
+                    boxes = shrunk(ROBOTIQ_2F85.boxes(opening), mm / 1000.0)
                     hit = gripper_hull_collisions(T, width, geometry.hulls, names.TABLE_TOP_Z, boxes=boxes)
                     ok &= hit.collision_free
                 free_if[mm] += int(np.count_nonzero(ok))
                 depth[f"{lo}-{mm} mm"] += int(np.count_nonzero(ok & ~cleared))
                 cleared |= ok
             depth[f"over {SHRINKS_MM[-1]} mm"] += int(np.count_nonzero(~cleared))
-            touched = np.zeros((len(pred), len(BOX_NAMES)), dtype=bool)
+            touched = np.zeros((len(pred), len(ROBOTIQ_2F85.box_names)), dtype=bool)
             for opening in openings:
                 touched |= gripper_hull_collisions(
                     T, width, geometry.hulls, names.TABLE_TOP_Z, opening_m=opening
                 ).colliding_boxes
             for g in np.flatnonzero(~free):
-                parts.update({part(BOX_NAMES[b]) for b in np.flatnonzero(touched[g])})
+                parts.update({part(ROBOTIQ_2F85.box_names[b]) for b in np.flatnonzero(touched[g])})
                 at = Counter()
-                for opening in (width[g], MAX_WIDTH_M):
+                for opening in (width[g], ROBOTIQ_2F85.max_width_m):
                     at += where_touched(T[g], opening, hulls_eq, obs)
                 where[max(at, key=at.get) if at else "none sampled"] += 1
     elapsed = time.perf_counter() - t0

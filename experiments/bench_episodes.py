@@ -21,7 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from hggd_sim.detectors.registry import load_policy  # noqa: E402
 from hggd_sim.paths import EXPERIMENTS_DIR  # noqa: E402
-from hggd_sim.protocol.runner import RunRequest, run  # noqa: E402
+from hggd_sim.protocol.run import RunRequest, run  # noqa: E402
 from hggd_sim.task import load_task  # noqa: E402
 
 

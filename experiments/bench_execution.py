@@ -31,9 +31,13 @@ from hggd_sim.grasp.frames import (
     top_down_grasp,  # noqa: E402
 )
 from hggd_sim.protocol.outcomes import Outcome  # noqa: E402
+from hggd_sim.protocol.success import SuccessRule  # noqa: E402
 from hggd_sim.robot.box_scene import BoxSpec, box_scene  # noqa: E402
 from hggd_sim.robot.execute import GraspExecutor  # noqa: E402
 from hggd_sim.robot.reset import remove_object, return_home  # noqa: E402
+
+#: The default success rule classifies the measured attempts.
+RULE = SuccessRule()
 
 
 def steps_per_second(model: mujoco.MjModel, data: mujoco.MjData, steps: int = 2000) -> float:
@@ -73,7 +77,7 @@ def main(argv: list[str] | None = None) -> None:
         wall = time.perf_counter() - wall
         steps = (data.time - steps_before) / model.opt.timestep
         home = time.perf_counter()
-        if result.outcome == Outcome.SUCCESS:
+        if RULE.classify(result).outcome == Outcome.SUCCESS:
             remove_object(model, data, executor.handles, result.object_index)
         reached = return_home(executor, data)
         home = time.perf_counter() - home
@@ -122,12 +126,12 @@ def main(argv: list[str] | None = None) -> None:
         wall = time.perf_counter()
         result = executor8.execute(data8, grasp, width_m=2 * box.half_size_m[0])
         walls8.append(time.perf_counter() - wall)
-        outcomes8.append(result.outcome.value)
+        outcomes8.append(RULE.classify(result).outcome.value)
     mujoco.mj_copyData(data8, model8, settled8)
     sps_8 = steps_per_second(model8, data8)
 
     walls = np.array([r[0] for r in rows])
-    outcomes = [r[5].outcome.value for r in rows]
+    outcomes = [RULE.classify(r[5]).outcome.value for r in rows]
     sim_s = np.array([r[5].sim_time_s for r in rows])
     print(f"scene build {build_scene_s:.2f} s, executor build (IK model) {build_executor_s:.2f} s")
     print()
@@ -137,7 +141,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     for i, (wall, plan_s, exec_s, steps, home, result, reached) in enumerate(rows):
         print(
-            f"{i:>8} {result.outcome.value:>10} {wall:>8.3f} {plan_s:>8.3f} {exec_s:>8.3f} "
+            f"{i:>8} {RULE.classify(result).outcome.value:>10} {wall:>8.3f} {plan_s:>8.3f} {exec_s:>8.3f} "
             f"{result.sim_time_s:>6.2f} {steps / exec_s:>8.0f} {home:>7.3f}"
             + ("" if reached else "  (home not reached)")
         )

@@ -32,7 +32,7 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from hggd_sim.detectors.filters import ExecutionLimits, workspace_depth_m  # noqa: E402
 from hggd_sim.grasp.codec import project, surface_depth_at  # noqa: E402
 from hggd_sim.grasp.frames import top_down_grasp  # noqa: E402
-from hggd_sim.protocol.episode import execution_options  # noqa: E402
+from hggd_sim.protocol.stepper import execution_options  # noqa: E402
 from hggd_sim.render.observer import Observer  # noqa: E402
 from hggd_sim.robot.execute import GraspExecutor  # noqa: E402
 from hggd_sim.scene.generate import ObjectPool, build_scene  # noqa: E402

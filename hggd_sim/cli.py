@@ -1,4 +1,7 @@
-"""The ``hggd-sim`` command line: parse, build configs, call the library."""
+"""The hggd-sim command line: parse, build configs, call the library.
+
+The words of the help (the command list, the option types) are in :mod:`hggd_sim.cli_format`.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+from hggd_sim import cli_format as fmt
 from hggd_sim.errors import HggdSimError
 
 #: The policy `hggd-sim demo` and `hggd-sim run` use unless told otherwise.
@@ -40,12 +44,13 @@ def cmd_scene(args: argparse.Namespace) -> int:
 
 
 def cmd_assets_build(args: argparse.Namespace) -> int:
-    from hggd_sim.objects.decompose import DecompositionParams, build_cache
+    from hggd_sim.objects.cache_build import build_cache
+    from hggd_sim.objects.decompose import DecompositionParams
     from hggd_sim.objects.sets import resolve_objects
 
     sources = resolve_objects(args.set)
     cache = Path(args.cache) if args.cache else None
-    report = build_cache(sources, DecompositionParams(), cache, workers=args.workers)
+    report = build_cache(sources, DecompositionParams(), cache, args.workers, timeout_s=args.timeout)
     print(
         f"{args.set}: {len(report.built)} decomposed, {len(report.cached)} already cached, "
         f"{len(report.failed)} failed"
@@ -72,7 +77,7 @@ def cmd_objects(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from hggd_sim.detectors.registry import load_policy
-    from hggd_sim.protocol.runner import RunRequest, format_summary, run
+    from hggd_sim.protocol.run import RunRequest, format_summary, run
     from hggd_sim.task import load_task
 
     task = load_task(args.task)
@@ -98,12 +103,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    import subprocess
+    from hggd_sim.viz.viewer import view
 
-    path = Path(args.file)
-    if not path.is_file():
-        raise HggdSimError(f"{path}: no such recording")
-    return subprocess.call([sys.executable, "-m", "rerun", str(path)])
+    return view(args.file, web=args.web, web_port=args.web_port, grpc_port=args.grpc_port)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -115,7 +117,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_dataset(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from hggd_sim.grasp.antipodal import AntipodalConfig
+    from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
     from hggd_sim.labels.dataset import TEST_OBJECTS, DatasetSpec, generate_dataset
     from hggd_sim.labels.scene_labels import SceneLabelConfig
 
@@ -135,7 +137,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_eval_offline(args: argparse.Namespace) -> int:
-    from hggd_sim.grasp.gripper import GEOMETRY_DIGEST
+    from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
     from hggd_sim.labels.evaluate import evaluate_offline
 
     report = evaluate_offline(Path(args.data), args.split, args.policy, seed=args.seed)
@@ -147,52 +149,47 @@ def cmd_eval_offline(args: argparse.Namespace) -> int:
     print(f"  CR {m.cr:.3f}   CFR {m.cfr:.3f}   AS {m.as_:.3f}   ({m.n_predictions} predictions)")
     for k, c in zip(report.ks, report.curves, strict=True):
         print(f"  top-{k:<4d} CR {c.cr:.3f}  CFR {c.cfr:.3f}  AS {c.as_:.3f}")
-    if report.labels_gripper != GEOMETRY_DIGEST:
+    if report.labels_gripper != ROBOTIQ_2F85.digest:
         print(
             f"  note: the labels were made with gripper model {report.labels_gripper}, CFR is judged "
-            f"with this version's {GEOMETRY_DIGEST} (regenerate the split to compare CR)"
+            f"with this version's {ROBOTIQ_2F85.digest} (regenerate the split to compare CR)"
         )
     return 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from hggd_sim.detectors.hggd.train import TrainConfig, train
+    from hggd_sim.detectors.hggd.train_config import load_train_run, run_training
 
-    config = TrainConfig(
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        checkpoint_every=args.checkpoint_every,
-        seed=args.seed,
-        max_steps=args.max_steps,
-        ghm_from=args.ghm_from or "",
-        init_from=args.init_from or "",
-        shift_epochs=args.shift_epochs,
-        centre_pool=args.centre_pool,
-    )
-    from hggd_sim.detectors.hggd.config import ModelConfig
-
-    model = ModelConfig(
-        fusion=not args.no_fusion, multi_label=not args.single_label, anchor_shift=not args.uniform_anchors
-    )
-    folders = [Path(d) for d in args.data]
-    final = train(folders, Path(args.out), config, model, device=args.device, resume=args.resume)
-    print(f"trained weights in {final}; losses in {Path(args.out) / 'losses.csv'}")
+    run = load_train_run(args.config, args.overrides)
+    final = run_training(run, Path(args.out) if args.out else None, resume=args.resume)
+    print(f"trained weights in {final}; losses in {final.parent / 'losses.csv'}")
     return 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from hggd_sim.experiments.report import write_report
+    from hggd_sim.study.report import write_report, write_tables
 
+    if args.markdown is not None:
+        write_tables(Path(args.dir), args.markdown)
+        if args.markdown != "-":
+            print(f"results tables in {args.markdown}")
+        return 0
     path = write_report(Path(args.dir))
     print(f"report in {path} (with success_rate.png, outcomes.png, and the offline curves where present)")
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from hggd_sim.protocol.compare import compare_runs, format_comparison
+
+    print(format_comparison(compare_runs(Path(args.run_a), Path(args.run_b))))
+    return 0
+
+
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from hggd_sim.experiments.runner import run_experiment
-    from hggd_sim.experiments.spec import load_experiment
-    from hggd_sim.protocol.runner import format_summary
+    from hggd_sim.protocol.run import format_summary
+    from hggd_sim.study.cells import run_experiment
+    from hggd_sim.study.spec import load_experiment
 
     def names(text: str | None) -> tuple[str, ...] | None:
         return None if text is None else tuple(n.strip() for n in text.split(",") if n.strip())
@@ -212,142 +209,56 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 def cmd_diagnose(args: argparse.Namespace) -> int:
     from hggd_sim.protocol.diagnose import diagnose, format_diagnosis
 
-    episodes = None if args.episodes is None else [int(e) for e in args.episodes.split(",") if e.strip()]
-    print(format_diagnosis(diagnose(Path(args.dir), args.object, episodes, args.threads)))
+    print(format_diagnosis(diagnose(Path(args.dir), args.object, args.episodes, args.threads)))
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hggd-sim", description=__doc__)
+    from hggd_sim.objects.coacd_process import DEFAULT_TIMEOUT_S as DECOMPOSE_TIMEOUT_S
+    from hggd_sim.viz.viewer import GRPC_PORT, WEB_VIEWER_PORT
+
+    task_help = "task: a name ({tasks}) or a .toml path"
+    policy_help = "policy: a name ({policies}) or a .toml path"
+    objects_help = "object set instead of the task's, e.g. ycb-test or mesh-dir:PATH (default: the task's)"
+    parser = argparse.ArgumentParser(
+        prog="hggd-sim", description=fmt.description(), formatter_class=fmt.HelpFormatter
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(
+        dest="command", metavar="COMMAND", required=True, help="one of the commands listed above"
+    )
 
-    p = sub.add_parser("demo", help="run one recorded clutter-clearing episode on the defaults")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--policy", default=DEMO_POLICY)
-    p.add_argument("--out", default="demo_out")
-    p.set_defaults(func=cmd_demo)
+    def command(name: str, func, parent=sub) -> argparse.ArgumentParser:
+        p = fmt.add_command(parent, name, formatter_class=fmt.HelpFormatter)
+        p.set_defaults(func=func)
+        return p
 
-    p = sub.add_parser("run", help="run seeded clutter-clearing episodes with a policy")
-    p.add_argument("--task", default="pile", help="task name (tasks/*.toml) or a .toml path")
-    p.add_argument("--policy", default=DEMO_POLICY, help="policy name (policies/*.toml) or a .toml path")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True)
-    p.add_argument("--objects", help="override the task's object set, e.g. ycb-test or mesh-dir:PATH")
-    p.add_argument("--record", action="store_true", help="write recordings/episode_XXXX.rrd")
-    p.add_argument("--resume", action="store_true", help="continue a killed run in --out")
+    p = command("demo", cmd_demo)
+    p.add_argument("--seed", type=fmt.non_negative_int, default=0, help="run seed of the episode")
+    p.add_argument("--policy", default=DEMO_POLICY, help=policy_help)
+    p.add_argument("--out", default="demo_out", help="run folder; the recording goes to OUT/recordings/")
+
+    p = command("run", cmd_run)
+    p.add_argument("--task", default="pile", help=task_help)
+    p.add_argument("--policy", default=DEMO_POLICY, help=policy_help)
+    p.add_argument("--episodes", type=fmt.positive_int, default=10, help="episodes to run (at least 1)")
+    p.add_argument(
+        "--seed", type=fmt.non_negative_int, default=0, help="run seed; episode seeds derive from it"
+    )
+    p.add_argument(
+        "--out", required=True, help="run folder: config.json, attempts.jsonl, episodes.jsonl, summary.json"
+    )
+    p.add_argument("--objects", help=objects_help)
+    p.add_argument("--record", action="store_true", help="write OUT/recordings/episode_XXXX.rrd")
+    p.add_argument("--resume", action="store_true", help="continue a killed run in --out (same config)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("diagnose", help="replay a run's attempts on one object and say why they failed")
-    p.add_argument("dir", help="a run directory (hggd-sim run --out, or one cell of an experiment)")
-    p.add_argument("--object", required=True, help="object name as in attempts.jsonl, e.g. 065-j_cups")
-    p.add_argument("--episodes", help="only these episodes, comma-separated")
-    p.add_argument(
-        "--threads", type=int, default=0, help="torch threads (for a run whose config.json lacks them)"
-    )
-    p.set_defaults(func=cmd_diagnose)
-
-    p = sub.add_parser("view", help="open a recording (.rrd) in the rerun viewer")
-    p.add_argument("file")
-    p.set_defaults(func=cmd_view)
-
-    p = sub.add_parser("scene", help="build one scene and write rgb.png, depth.npy, camera.json, scene.json")
-    p.add_argument("--task", default="pile", help="task name (tasks/*.toml) or a .toml path")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True)
-    p.add_argument("--objects", help="override the task's object set, e.g. ycb-test or mesh-dir:PATH")
-    p.add_argument("--record", action="store_true", help="also write a rerun recording scene.rrd")
-    p.set_defaults(func=cmd_scene)
-
-    p = sub.add_parser("assets", help="object assets")
-    asub = p.add_subparsers(dest="assets_command", required=True)
-    b = asub.add_parser("build", help="convex-decompose an object set into the cache (CoACD)")
-    b.add_argument("--set", default="ycb", help="object-set spec, e.g. ycb, procedural, mesh-dir:PATH")
-    b.add_argument("--cache", help="cache folder (default: $HGGD_SIM_CACHE or ~/.cache/hggd_sim)")
-    b.add_argument("--workers", type=int, default=2)
-    b.set_defaults(func=cmd_assets_build)
-
-    p = sub.add_parser("objects", help="list the objects of a set")
-    p.add_argument("--set", default="ycb")
-    p.add_argument("--excluded", action="store_true", help="list the excluded YCB objects and why")
-    p.set_defaults(func=cmd_objects)
-
-    p = sub.add_parser("dataset", help="generate a labelled grasp dataset (scenes, views, labels.npz)")
-    p.add_argument("--objects", help="object sets (default ycb-train,procedural; ycb-test for --split test)")
-    p.add_argument("--scenes", type=int, default=10)
-    p.add_argument("--views", type=int, default=4, help="camera views per scene")
-    p.add_argument("--out", required=True)
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--split", choices=["train", "test"], default="train", help="train (with val) or test")
-    p.add_argument(
-        "--label-points", type=int, default=1000, help="surface points sampled per object for its labels"
-    )
-    p.add_argument(
-        "--label-approaches", type=int, default=12, help="approach directions per contact pair for the labels"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_dataset)
-
-    p = sub.add_parser("eval-offline", help="CR, CFR and AS of a policy on a dataset split")
-    p.add_argument("--data", required=True, help="dataset folder")
-    p.add_argument("--split", default="test", help="train, val or test")
-    p.add_argument("--policy", default=DEMO_POLICY, help="policy name (policies/*.toml) or a .toml path")
-    p.add_argument("--seed", type=int, default=0, help="seed of the detector's rng")
-    p.add_argument("--json", action="store_true", help="print a JSON object with cr, cfr, as")
-    p.set_defaults(func=cmd_eval_offline)
-
-    p = sub.add_parser("train", help="train HGGD (GHM + NMG) on a dataset's train split")
-    p.add_argument(
-        "--data",
-        required=True,
-        nargs="+",
-        metavar="DIR",
-        help="dataset folders (hggd-sim dataset --out); their train views are joined in this order",
-    )
-    p.add_argument("--out", required=True, help="run folder: last.pt, model.pt, losses.csv, train.json")
-    p.add_argument("--epochs", type=int, default=3)
-    p.add_argument("--batch-size", type=int, default=4)
-    p.add_argument("--lr", type=float, default=2e-3)
-    p.add_argument("--checkpoint-every", type=int, default=100, help="steps between last.pt writes")
-    p.add_argument(
-        "--max-steps", type=int, default=0, help="stop after this many steps (0: the epochs decide)"
-    )
-    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    p.add_argument("--no-fusion", action="store_true", help="ablation: no semantic-to-point fusion")
-    p.add_argument("--single-label", action="store_true", help="ablation: one-hot anchor targets")
-    p.add_argument("--uniform-anchors", action="store_true", help="ablation: no anchor shifting")
-    p.add_argument(
-        "--ghm-from",
-        metavar="CHECKPOINT",
-        help="copy this checkpoint's GHM, freeze it and train only NMG (the NMG ablations)",
-    )
-    p.add_argument(
-        "--init-from",
-        metavar="CHECKPOINT",
-        help="start every weight and the anchors from this checkpoint and train on (new schedule)",
-    )
-    p.add_argument(
-        "--shift-epochs", type=int, default=1, help="anchor shifting runs in this many first epochs"
-    )
-    p.add_argument(
-        "--centre-pool",
-        type=int,
-        default=0,
-        help="draw NMG's 6 predicted training centres per view at random from the best N (0: the best 6)",
-    )
-    p.set_defaults(func=cmd_train)
-
-    p = sub.add_parser("experiment", help="run every (task, policy) cell of an experiment TOML")
+    p = command("experiment", cmd_experiment)
     p.add_argument("spec", help="experiment .toml, e.g. experiments/compare.toml")
-    p.add_argument("--out", required=True, help="folder of the run directories <task>-<policy>/")
+    p.add_argument("--out", required=True, help="folder of the run folders <task>-<policy>/")
     p.add_argument(
         "--workers",
-        type=int,
+        type=fmt.positive_int,
         help="worker processes per cell (spawned; default 1), or with --ray actors per cell "
         "(default: one per CPU of the cluster)",
     )
@@ -355,19 +266,133 @@ def build_parser() -> argparse.ArgumentParser:
         "--ray",
         metavar="ADDRESS",
         help='run the episodes on a Ray cluster: "local" starts one on this machine, "auto" joins '
-        'the one `ray start` started here, HOST:PORT joins a head node (needs pip install -e ".[ray]")',
+        'the one `ray start` started here, HOST:PORT joins a head node (needs pip install -e ".[ray]"; '
+        "default: no Ray, local processes)",
     )
     p.add_argument("--resume", action="store_true", help="continue a killed experiment in --out")
-    p.add_argument("--tasks", help="comma-separated tasks, replacing the spec's")
-    p.add_argument("--policies", help="comma-separated policies, replacing the spec's")
-    p.add_argument("--objects", help="object-set override for every task, e.g. ycb-test")
-    p.add_argument("--episodes", type=int, help="episodes per cell, replacing the spec's")
+    p.add_argument("--tasks", help="comma-separated tasks instead of the spec's (default: the spec's)")
+    p.add_argument("--policies", help="comma-separated policies instead of the spec's (default: the spec's)")
+    p.add_argument("--objects", help="object set for every task, e.g. ycb-test (default: each task's)")
+    p.add_argument(
+        "--episodes",
+        type=fmt.positive_int,
+        help="episodes per cell instead of the spec's (default: the spec's)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.set_defaults(func=cmd_experiment)
 
-    p = sub.add_parser("report", help="write DIR/report.md and plots for every run under DIR")
-    p.add_argument("dir")
-    p.set_defaults(func=cmd_report)
+    p = command("report", cmd_report)
+    p.add_argument("dir", help="a folder of run folders (an experiment's --out) or one run folder")
+    p.add_argument(
+        "--markdown",
+        nargs="?",
+        const="-",
+        metavar="FILE",
+        help="write only the markdown results tables, to FILE or (without FILE) to stdout "
+        "(default: the whole report, DIR/report.md with its plots)",
+    )
+
+    p = command("compare", cmd_compare)
+    p.add_argument("run_a", help="run folder A")
+    p.add_argument("run_b", help="run folder B, of the same task and seed (the difference is A - B)")
+
+    p = command("diagnose", cmd_diagnose)
+    p.add_argument("dir", help="a run folder (hggd-sim run --out, or one cell of an experiment)")
+    p.add_argument("--object", required=True, help="object name as in attempts.jsonl, e.g. 065-j_cups")
+    p.add_argument(
+        "--episodes", type=fmt.index_list, help="only these episodes, comma-separated (default: all)"
+    )
+    p.add_argument(
+        "--threads",
+        type=fmt.non_negative_int,
+        default=0,
+        help="torch threads for a run whose config.json lacks them (0: as recorded)",
+    )
+
+    p = command("view", cmd_view)
+    p.add_argument("file", help="a recording, e.g. demo_out/recordings/episode_0000.rrd")
+    p.add_argument("--web", action="store_true", help="serve the web viewer even where there is a display")
+    p.add_argument("--web-port", type=fmt.port, default=WEB_VIEWER_PORT, help="port of the web viewer page")
+    p.add_argument(
+        "--grpc-port", type=fmt.port, default=GRPC_PORT, help="port of the recording's gRPC server"
+    )
+
+    p = command("scene", cmd_scene)
+    p.add_argument("--task", default="pile", help=task_help)
+    p.add_argument("--seed", type=fmt.non_negative_int, default=0, help="scene seed")
+    p.add_argument("--out", required=True, help="folder for rgb.png, depth.npy, camera.json, scene.json")
+    p.add_argument("--objects", help=objects_help)
+    p.add_argument("--record", action="store_true", help="also write a rerun recording scene.rrd")
+
+    p = command("objects", cmd_objects)
+    p.add_argument(
+        "--set", default="ycb", help="object-set spec, e.g. ycb, ycb-test, procedural, mesh-dir:PATH"
+    )
+    p.add_argument("--excluded", action="store_true", help="list the excluded YCB objects and why")
+
+    p = command("assets", cmd_assets_build)
+    asub = p.add_subparsers(
+        dest="assets_command", metavar="ACTION", required=True, help="the action, one of:"
+    )
+    b = asub.add_parser(
+        "build",
+        help="convex-decompose an object set into the cache (CoACD)",
+        description="Convex-decompose an object set into the cache (CoACD).",
+        formatter_class=fmt.HelpFormatter,
+    )
+    b.add_argument("--set", default="ycb", help="object-set spec, e.g. ycb, procedural, mesh-dir:PATH")
+    b.add_argument("--cache", help="cache folder (default: $HGGD_SIM_CACHE or ~/.cache/hggd_sim)")
+    b.add_argument("--workers", type=fmt.positive_int, default=2, help="CoACD child processes at a time")
+    b.add_argument(
+        "--timeout",
+        type=fmt.positive_float,
+        default=DECOMPOSE_TIMEOUT_S,
+        help="seconds one mesh may take before its CoACD process is stopped and the mesh skipped",
+    )
+
+    p = command("dataset", cmd_dataset)
+    p.add_argument("--objects", help="object sets (default: ycb-train,procedural; ycb-test for --split test)")
+    p.add_argument("--scenes", type=fmt.positive_int, default=10, help="scenes to generate")
+    p.add_argument("--views", type=fmt.positive_int, default=4, help="camera views per scene")
+    p.add_argument("--out", required=True, help="dataset folder: dataset.json and scenes/<id>/")
+    p.add_argument("--workers", type=fmt.positive_int, default=1, help="scene-building processes")
+    p.add_argument("--seed", type=fmt.non_negative_int, default=0, help="dataset seed")
+    p.add_argument("--split", choices=["train", "test"], default="train", help="train (with val) or test")
+    p.add_argument(
+        "--label-points",
+        type=fmt.positive_int,
+        default=1000,
+        help="surface points sampled per object for its labels",
+    )
+    p.add_argument(
+        "--label-approaches",
+        type=fmt.positive_int,
+        default=12,
+        help="approach directions per contact pair for the labels",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = command("eval-offline", cmd_eval_offline)
+    p.add_argument("--data", required=True, help="dataset folder (hggd-sim dataset --out)")
+    p.add_argument("--split", default="test", help="train, val or test")
+    p.add_argument("--policy", default=DEMO_POLICY, help=policy_help)
+    p.add_argument("--seed", type=fmt.non_negative_int, default=0, help="seed of the detector's rng")
+    p.add_argument("--json", action="store_true", help="print a JSON object with cr, cfr, as")
+
+    p = command("train", cmd_train)
+    p.add_argument("config", help="training TOML, or the name of one in train/ (e.g. hggd-1)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a field of the file by its dotted name, the value a TOML literal "
+        "(train.lr=1e-3, model.fusion=false, data='[\"data/a\"]'); repeatable",
+    )
+    p.add_argument(
+        "--out", help="run folder: last.pt, model.pt, losses.csv, train.json (default: the file's out)"
+    )
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     return parser
 
 

@@ -27,12 +27,12 @@ T = TypeVar("T")
 def read_toml(path: Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(str(path), "<file>", "does not exist")
+        raise ConfigError(str(path), "", "does not exist")
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(path), "<file>", f"is not valid TOML ({exc})") from exc
+        raise ConfigError(str(path), "", f"is not valid TOML ({exc})") from exc
 
 
 def spec_path(name_or_path: str | Path, folder: Path, kind: str) -> Path:
@@ -40,10 +40,13 @@ def spec_path(name_or_path: str | Path, folder: Path, kind: str) -> Path:
     path = Path(name_or_path)
     if path.suffix == ".toml":
         return path
+    if not folder.is_dir():
+        problem = f"does not exist (this install of hggd_sim lacks its {kind} files)"
+        raise ConfigError(str(folder), "", problem)
     path = folder / f"{name_or_path}.toml"
     if not path.is_file():
         available = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
-        raise ConfigError(str(path), "<file>", f"no {kind} '{name_or_path}'; available: {available}")
+        raise ConfigError(str(path), "", f"no {kind} '{name_or_path}'; available: {available}")
     return path
 
 
@@ -118,13 +121,14 @@ def from_table(cls: type[T], table: dict[str, Any], source: str, prefix: str = "
     try:
         obj = cls(**kwargs)
     except TypeError as exc:
-        raise ConfigError(source, prefix.rstrip(".") or "<table>", str(exc)) from exc
+        raise ConfigError(source, prefix.rstrip("."), str(exc)) from exc
     validate = getattr(obj, "validate", None)
     if validate is not None:
         try:
             validate()
         except ConfigError as exc:
-            raise ConfigError(source, prefix + exc.field, exc.problem) from exc
+            field = prefix + exc.field if exc.field else prefix.rstrip(".")
+            raise ConfigError(source, field, exc.problem) from exc
     return obj
 
 

@@ -21,13 +21,20 @@ class MeshError(HggdSimError):
 
 
 class ConfigError(HggdSimError):
-    """A bad task, policy or experiment spec; the message names the file and the field."""
+    """A bad task, policy or experiment spec; the message names the file and the field.
+
+    It reads ``"SOURCE: field 'FIELD': PROBLEM"``; an empty ``field`` (the whole file is at
+    fault: missing, not TOML) leaves out the field part, an empty ``source`` (a settings
+    class validated before the file that holds it is known) the source part.
+    """
 
     def __init__(self, source: str, field: str, problem: str) -> None:
         self.source = source
         self.field = field
         self.problem = problem
-        super().__init__(f"{source}: field '{field}': {problem}")
+        where = f"{source}: " if source else ""
+        what = f"field '{field}': " if field else ""
+        super().__init__(f"{where}{what}{problem}")
 
 
 class AssetError(HggdSimError):

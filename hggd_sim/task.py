@@ -8,6 +8,7 @@ from pathlib import Path
 from hggd_sim.config import from_table, read_toml, spec_path
 from hggd_sim.errors import ConfigError
 from hggd_sim.paths import TASKS_DIR
+from hggd_sim.protocol.success import SuccessRule
 from hggd_sim.scene.recipe import SceneRecipe
 
 
@@ -20,7 +21,8 @@ class EpisodeRules:
         max_consecutive_failures: stop after this many failed attempts in a row; 0 turns
             the rule off (VGN uses 2).
         hold_s: how long a lifted object must stay in the grasp.
-        lift_m: how far the object must rise above where it started.
+        lift_m: how far the object must rise above where it started; the planner lifts the
+            grasp ``LIFT_MARGIN_M`` higher (:mod:`hggd_sim.protocol.success`).
     """
 
     max_attempts: int = 15
@@ -33,6 +35,7 @@ class EpisodeRules:
             raise ConfigError("", "max_attempts", f"must be at least 1, got {self.max_attempts}")
         if self.max_consecutive_failures < 0:
             raise ConfigError("", "max_consecutive_failures", "must be 0 (off) or positive")
+        SuccessRule.from_episode(self)  # lift_m and hold_s: a rule the robot can execute
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,8 @@
-"""The antipodal (GPD-style) detector on a single box, seen only through the depth image."""
+"""The antipodal (GPD-style) detector on a single box, seen only through the depth image.
+
+The ranking, the approach cone and the collision checks are the policy's pipeline stages, so
+the tests of what the robot is handed go through the policy's detector (``make_detector``).
+"""
 
 from __future__ import annotations
 
@@ -9,10 +13,13 @@ import pytest
 import trimesh
 
 from hggd_sim.detectors.antipodal import AntipodalDetector, AntipodalSettings
+from hggd_sim.detectors.base import run_detect
 from hggd_sim.detectors.filters import ExecutionLimits, angle_from_vertical
-from hggd_sim.grasp.collision import gripper_hull_collisions
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.detectors.registry import load_policy, make_detector
+from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
 from hggd_sim.grasp.hulls import HullSet
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.postprocess.region import ExecutionRegion, RegionSettings
 from hggd_sim.render.observer import Observer
 from hggd_sim.scene.generate import build_scene
 from hggd_sim.scene.names import TABLE_TOP_Z
@@ -41,11 +48,23 @@ def _box_axes(scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return T[:3, :3], T[:3, 3], mesh_extents
 
 
+def _policy_grasps(obs, rng, max_approach_deg: float | None = None):
+    """The ``antipodal`` policy's grasps (detector and pipeline), with its execution region's
+    cone narrowed to ``max_approach_deg`` where given."""
+    policy = load_policy("antipodal")
+    if max_approach_deg is not None:
+        narrow = ExecutionRegion(RegionSettings(max_approach_deg=max_approach_deg))
+        stages = tuple(narrow if s.name == narrow.name else s for s in policy.pipeline.stages)
+        assert narrow in stages
+        policy = replace(policy, pipeline=replace(policy.pipeline, stages=stages))
+    return run_detect(make_detector(policy), obs, rng).grasps
+
+
 def test_best_grasp_closes_across_two_box_faces(box_scene):
     scene, obs = box_scene
     R, center, extents = _box_axes(scene)
     assert R[2, np.argmax(extents)] == pytest.approx(1.0, abs=1e-3)  # it stands upright
-    g = AntipodalDetector().detect(obs, np.random.default_rng(0))
+    g = _policy_grasps(obs, np.random.default_rng(0))
     assert len(g) > 0
     y = g.closing[0]
     cos = np.abs(R.T @ y)  # |cos| to each face normal
@@ -56,23 +75,25 @@ def test_best_grasp_closes_across_two_box_faces(box_scene):
     local = R.T @ (g.centers[0] - center)
     assert np.all(np.abs(local) <= 0.5 * extents)
     assert abs(local[face]) <= 0.01
-    assert extents[face] <= g.width_m[0] <= min(extents[face] + 0.02, MAX_WIDTH_M)
+    assert extents[face] <= g.width_m[0] <= min(extents[face] + 0.02, ROBOTIQ_2F85.max_width_m)
     assert np.degrees(angle_from_vertical(g.T_world_grasp[:1]))[0] <= 30.0
 
 
 def test_box_grasps_are_collision_free_against_the_true_box(box_scene):
     scene, obs = box_scene
-    g = AntipodalDetector().detect(obs, np.random.default_rng(1))
+    g = _policy_grasps(obs, np.random.default_rng(1))
+    assert len(g) >= 5
     hulls = HullSet.from_vertices(scene.object_hulls_world(0))
-    free = gripper_hull_collisions(g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z, opening_m=MAX_WIDTH_M)
+    free = gripper_hull_collisions(
+        g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z, opening_m=ROBOTIQ_2F85.max_width_m
+    )
     assert free.collision_free[:5].all()
     assert free.collision_free.mean() >= 0.8
 
 
 def test_a_narrower_cone_keeps_to_it(box_scene):
     _, obs = box_scene
-    settings = AntipodalSettings(limits=ExecutionLimits(max_approach_deg=20.0))
-    g = AntipodalDetector(settings).detect(obs, np.random.default_rng(0))
+    g = _policy_grasps(obs, np.random.default_rng(0), max_approach_deg=20.0)
     assert len(g) > 0
     assert np.degrees(angle_from_vertical(g.T_world_grasp)).max() <= 20.0 + 1e-6
 

@@ -18,7 +18,7 @@ from hggd_sim.detectors.filters import (
     table_height_m,
     workspace_depth_m,
 )
-from hggd_sim.grasp.gripper import PAD_SIZE_M, fingertip_x_m
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.transforms import make_T
 
 TOP_DOWN = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # x down, y along y
@@ -68,12 +68,14 @@ def test_execution_mask_cone_and_workspace():
 def test_lowest_fingertip_of_a_top_down_grasp():
     T = _grasp(TOP_DOWN, [0.0, 0.0, 0.05])
     z = lowest_fingertip_z(T, 0.03)
-    np.testing.assert_allclose(z, 0.05 - fingertip_x_m(0.03), atol=1e-12)
+    np.testing.assert_allclose(z, 0.05 - ROBOTIQ_2F85.fingertip_x_m(0.03), atol=1e-12)
     # Tilted about the closing axis, the pad's height (grasp z) dips too.
     tilted = Rotation.from_euler("y", 30, degrees=True).as_matrix() @ TOP_DOWN
     z30 = lowest_fingertip_z(_grasp(tilted, [0.0, 0.0, 0.05]), 0.03)
     expected = (
-        0.05 - np.cos(np.radians(30)) * fingertip_x_m(0.03) - np.sin(np.radians(30)) * PAD_SIZE_M[2] / 2
+        0.05
+        - np.cos(np.radians(30)) * ROBOTIQ_2F85.fingertip_x_m(0.03)
+        - np.sin(np.radians(30)) * ROBOTIQ_2F85.pad_size_m[2] / 2
     )
     np.testing.assert_allclose(z30, expected, atol=1e-12)
 
@@ -108,7 +110,7 @@ def test_lifted_grasps_always_clear_the_table(tilt_deg, yaw_deg, z, contact):
     if ok[0]:
         assert lowest_fingertip_z(T, contact)[0] >= limits.table_top_z + limits.table_clearance_m - 1e-12
         back = -(T[0, :3, 3] - [0.0, 0.0, z]) @ R[:, 0]  # how far it moved back along the approach
-        assert -1e-12 <= back <= fingertip_x_m(contact) - limits.pad_contact_margin_m + 1e-12
+        assert -1e-12 <= back <= ROBOTIQ_2F85.fingertip_x_m(contact) - limits.pad_contact_margin_m + 1e-12
 
 
 def test_table_free_checks_the_whole_gripper_open_and_at_width():
@@ -123,13 +125,13 @@ def test_table_free_checks_the_whole_gripper_open_and_at_width():
 
 
 def test_table_height_is_the_lowest_box_point_and_moves_with_the_grasp():
-    from hggd_sim.grasp.collision import gripper_hull_collisions
-    from hggd_sim.grasp.gripper import MAX_WIDTH_M, gripper_boxes
+    from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
+    from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 
     limits = ExecutionLimits()
     T = _grasp(TOP_DOWN, [0, 0, limits.table_top_z + 0.03])
     # Straight down, the lowest point is the lowest box corner along the approach (-x).
-    both = (gripper_boxes(0.03), gripper_boxes(MAX_WIDTH_M))
+    both = (ROBOTIQ_2F85.boxes(0.03), ROBOTIQ_2F85.boxes(ROBOTIQ_2F85.max_width_m))
     reach = max((b.center[:, 0] + b.half_extent[:, 0]).max() for b in both)
     assert table_height_m(T, 0.03, limits)[0] == pytest.approx(0.03 - reach)
     # Random poses: the sign agrees with the exact box-table test, and a move by d adds d_z.
@@ -139,7 +141,9 @@ def test_table_height_is_the_lowest_box_point_and_moves_with_the_grasp():
     T = np.concatenate([_grasp(r, [0, 0, zz]) for r, zz in zip(R, z)])
     height = table_height_m(T, 0.05, limits)
     hits = gripper_hull_collisions(T, 0.05, [], limits.table_top_z).hits_table
-    hits |= gripper_hull_collisions(T, 0.05, [], limits.table_top_z, opening_m=MAX_WIDTH_M).hits_table
+    hits |= gripper_hull_collisions(
+        T, 0.05, [], limits.table_top_z, opening_m=ROBOTIQ_2F85.max_width_m
+    ).hits_table
     np.testing.assert_array_equal(height > 0, ~hits)
     assert 0 < hits.sum() < 200
     moved = T.copy()

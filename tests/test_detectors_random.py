@@ -54,15 +54,14 @@ def test_seeded_only_by_the_rng():
     assert not np.allclose(a.T_world_grasp, c.T_world_grasp)
 
 
-def test_the_optional_collision_filter_only_removes_grasps():
-    rng_seed = 11
-    plain = RandomDetector(RandomSettings(n_grasps=300)).detect(_obs(), np.random.default_rng(rng_seed))
-    filtered = RandomDetector(RandomSettings(n_grasps=300, collision_filter=True)).detect(
-        _obs(), np.random.default_rng(rng_seed)
-    )
-    assert 0 < len(filtered) < len(plain)
-    kept = {tuple(np.round(c, 12)) for c in plain.centers}
-    assert all(tuple(np.round(c, 12)) in kept for c in filtered.centers)
+def test_its_policy_adds_no_post_processing():
+    from hggd_sim.detectors.registry import load_policy, make_detector
+
+    detector = make_detector(load_policy("random"))
+    via_policy = detector.detect(_obs(), np.random.default_rng(11))
+    plain = RandomDetector(RandomSettings()).detect(_obs(), np.random.default_rng(11))
+    assert detector.pipeline.names == [] and len(via_policy) == RandomSettings().n_grasps
+    assert np.array_equal(via_policy.T_world_grasp, plain.T_world_grasp)
 
 
 def test_an_empty_view_gives_no_grasp():

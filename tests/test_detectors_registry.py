@@ -23,6 +23,7 @@ from hggd_sim.detectors.registry import (
     with_settings,
 )
 from hggd_sim.errors import ConfigError
+from hggd_sim.postprocess.pipeline import DEFAULT_STAGES
 from hggd_sim.render.observation import Observation
 
 USER_MODULE = '''
@@ -95,7 +96,7 @@ def test_every_registered_detector_has_a_policy_that_builds(name):
     assert policy.name == name and policy.detector == name
     assert detector.name == name
     assert detector.privileged == (name == "oracle")
-    assert isinstance(policy.settings, type(detector).Settings)
+    assert isinstance(policy.settings, type(detector.detector).Settings)
     assert policy.source.endswith(f"{name}.toml")
 
 
@@ -111,9 +112,13 @@ def test_a_user_class_loads_by_module_and_class(tmp_path, user_module):
     )
     policy = load_policy(path)
     assert policy.name == "mine"
-    grasps = make_detector(policy).detect(_obs(), np.random.default_rng(0))
-    assert grasps.centers[0, 2] == pytest.approx(0.25)
-    assert grasps.width_m[0] == pytest.approx(0.05)  # the default of the user's dataclass
+    detector = make_detector(policy)
+    grasps = detector.detect(_obs(), np.random.default_rng(0))
+    raw = detector.last_raw  # the user's grasp, before the default pipeline
+    assert raw.centers[0, 2] == pytest.approx(0.25)
+    assert raw.width_m[0] == pytest.approx(0.05)  # the default of the user's dataclass
+    assert detector.pipeline.names == list(DEFAULT_STAGES)
+    assert len(grasps) + sum(len(g) for g in detector.last_removed.values()) == 1
     record = policy_settings_dict(policy)
     assert record["detector_class"] == f"{user_module}:OneGrasp"
     assert record["settings"] == {"height_m": 0.25, "width_m": 0.05}
@@ -139,17 +144,17 @@ def test_a_non_detector_class_is_refused(tmp_path, user_module):
 
 
 def test_a_wrong_settings_field_names_the_file_and_field(tmp_path):
-    path = _write(tmp_path, 'detector = "antipodal"\n[settings]\nmax_grasp = 3\n')
+    path = _write(tmp_path, 'detector = "antipodal"\n[settings]\ntop_down_weigth = 3\n')
     with pytest.raises(ConfigError) as info:
         load_policy(path)
-    assert info.value.field == "settings.max_grasp"
-    assert str(path) in str(info.value) and "max_grasps" in str(info.value)  # lists the valid ones
+    assert info.value.field == "settings.top_down_weigth"
+    assert str(path) in str(info.value) and "top_down_weight" in str(info.value)  # lists the valid ones
 
 
 @pytest.mark.parametrize(
     "table, field",
     [
-        ('[settings]\nmax_grasps = "many"\n', "settings.max_grasps"),
+        ('[settings]\ntop_down_weight = "much"\n', "settings.top_down_weight"),
         ("[settings.limits]\nmax_approach_deg = 200.0\n", "settings.limits.max_approach_deg"),
         ("[settings.candidates]\nn_seeds = 0\n", "settings.candidates.n_seeds"),
         ("[settings.cloud]\nvoxel = 0.01\n", "settings.cloud.voxel"),
@@ -165,7 +170,7 @@ def test_bad_values_name_the_nested_field(tmp_path, table, field):
 def test_unknown_names_list_the_valid_ones(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_policy("no-such-policy")
-    available = "available: antipodal, heatmap-4dof, hggd, hggd-clear, hggd-paper, oracle, random"
+    available = "available: antipodal, heatmap-4dof, hggd, hggd-clear, hggd-paper, hggd-tuned, oracle, random"
     assert available in str(info.value)
     path = _write(tmp_path, 'detector = "gpd"\n')
     with pytest.raises(ConfigError) as info:
@@ -184,7 +189,7 @@ def test_the_run_record_is_json_and_round_trips(name):
     policy = load_policy(name)
     record = json.loads(json.dumps(policy_settings_dict(policy), allow_nan=False))
     assert record["name"] == name and record["detector"] == name
-    cls = type(make_detector(policy)).Settings
+    cls = type(make_detector(policy).detector).Settings
     assert from_table(cls, record["settings"], "config.json") == policy.settings
 
 
@@ -211,7 +216,7 @@ def test_with_settings_and_a_policy_built_in_code():
     policy = with_settings(load_policy("random"), n_grasps=7)
     assert len(make_detector(policy).detect(_blocky_obs(), np.random.default_rng(0))) == 7
     defaults = make_detector(PolicySpec("plain", "antipodal"))
-    assert defaults.settings == type(defaults).Settings()
+    assert defaults.settings == type(defaults.detector).Settings()
 
 
 def _blocky_obs() -> Observation:

@@ -13,10 +13,10 @@ from hggd_sim.detectors.base import bind_if_privileged, observation_for, run_det
 from hggd_sim.detectors.cloud import CloudSettings, cropped_world_points
 from hggd_sim.detectors.filters import ExecutionLimits, angle_from_vertical
 from hggd_sim.detectors.registry import DETECTORS, PolicySpec, available_policies, load_policy, make_detector
-from hggd_sim.grasp.antipodal import antipodal_scores
-from hggd_sim.grasp.collision import gripper_hull_collisions
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
 from hggd_sim.grasp.hulls import HullSet
+from hggd_sim.grasp.mesh_antipodal import antipodal_scores
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.render.observer import Observer
 from hggd_sim.scene.generate import build_scene
 from hggd_sim.scene.names import TABLE_TOP_Z
@@ -78,7 +78,7 @@ def test_detector_output_is_a_valid_ranked_batch(name, pile, detections):
     )
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
     np.testing.assert_array_equal(g.T_world_grasp[:, 3], np.broadcast_to([0, 0, 0, 1.0], (len(g), 4)))
-    assert np.all(g.width_m > 0) and np.all(g.width_m <= MAX_WIDTH_M)
+    assert np.all(g.width_m > 0) and np.all(g.width_m <= ROBOTIQ_2F85.max_width_m)
     assert np.all(np.diff(g.score) <= 0)
     assert np.isfinite(g.score).all()
     # Deterministic given the seed.
@@ -119,7 +119,9 @@ def test_oracle_grasps_are_collision_free_on_active_objects(pile, detections):
     assert len(set(g.object_ids())) >= 3  # several objects, not one crowded spot
     hulls = HullSet.from_vertices([h for i in active for h in scene.object_hulls_world(i)])
     assert gripper_hull_collisions(g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z).collision_free.all()
-    opened = gripper_hull_collisions(g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z, opening_m=MAX_WIDTH_M)
+    opened = gripper_hull_collisions(
+        g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z, opening_m=ROBOTIQ_2F85.max_width_m
+    )
     assert opened.collision_free.all()
     assert np.degrees(angle_from_vertical(g.T_world_grasp)).max() <= 60.0 + 1e-6
     # Each closes antipodally on its own object, at its centre or a little deeper (grasps

@@ -10,7 +10,6 @@ torch = pytest.importorskip("torch")
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from hggd_sim.detectors.hggd import losses  # noqa: E402
-from hggd_sim.detectors.hggd.config import InferenceConfig, ModelConfig, initial_anchors  # noqa: E402
 from hggd_sim.detectors.hggd.ghm import GHM, preprocess  # noqa: E402
 from hggd_sim.detectors.hggd.model import (  # noqa: E402
     HGGD,
@@ -18,6 +17,7 @@ from hggd_sim.detectors.hggd.model import (  # noqa: E402
     load_checkpoint,
     save_checkpoint,
 )
+from hggd_sim.detectors.hggd.model_config import InferenceConfig, ModelConfig, initial_anchors  # noqa: E402
 from hggd_sim.detectors.hggd.nmg import NMG, Anchors, FusedNMG, fitting_error, shift_step  # noqa: E402
 from hggd_sim.detectors.hggd.regions import (  # noqa: E402
     Centres,

@@ -15,12 +15,12 @@ from scipy.spatial import cKDTree  # noqa: E402
 
 from hggd_sim.detectors.base import validate_grasps  # noqa: E402
 from hggd_sim.detectors.hggd import train as tr  # noqa: E402
-from hggd_sim.detectors.hggd.config import InferenceConfig, ModelConfig  # noqa: E402
 from hggd_sim.detectors.hggd.data import ViewDataset, load_view, split_views  # noqa: E402
 from hggd_sim.detectors.hggd.model import HGGD, load_checkpoint, predict, save_checkpoint  # noqa: E402
+from hggd_sim.detectors.hggd.model_config import InferenceConfig, ModelConfig  # noqa: E402
 from hggd_sim.errors import ConfigError, HggdSimError  # noqa: E402
-from hggd_sim.grasp.antipodal import AntipodalConfig  # noqa: E402
 from hggd_sim.grasp.codec import project  # noqa: E402
+from hggd_sim.grasp.mesh_antipodal import AntipodalConfig  # noqa: E402
 from hggd_sim.labels import dataset as ds  # noqa: E402
 from hggd_sim.labels.evaluate import read_observation  # noqa: E402
 from hggd_sim.labels.scene_labels import SceneLabelConfig  # noqa: E402
@@ -163,7 +163,12 @@ def test_training_on_a_frozen_ghm_changes_only_nmg(data_dir, tmp_path):
     torch.manual_seed(3)
     source = save_checkpoint(tmp_path / "source.pt", HGGD(MC))
     config = tr.TrainConfig(
-        epochs=3, batch_size=1, k_center_train=2, gt_centres=4, max_steps=3, warmup_steps=1,
+        epochs=3,
+        batch_size=1,
+        k_center_train=2,
+        gt_centres=4,
+        max_steps=3,
+        warmup_steps=1,
         ghm_from=str(source),
     )
     variant = ModelConfig(fusion=False)  # an NMG ablation on the source's GHM
@@ -193,8 +198,14 @@ def test_training_from_a_checkpoint_starts_at_its_weights_and_anchors(data_dir, 
     model.nmg.anchors.gamma.mul_(0.5)  # anchors a fresh model does not have
     source = save_checkpoint(tmp_path / "source.pt", model)
     config = tr.TrainConfig(
-        batch_size=1, k_center_train=2, gt_centres=4, max_steps=1, warmup_steps=1, lr=1e-9,
-        shift_epochs=0, init_from=str(source),
+        batch_size=1,
+        k_center_train=2,
+        gt_centres=4,
+        max_steps=1,
+        warmup_steps=1,
+        lr=1e-9,
+        shift_epochs=0,
+        init_from=str(source),
     )
     tr.train(data_dir, tmp_path / "run", config, MC, progress=False)
     trained, _ = load_checkpoint(tmp_path / "run" / "model.pt")
@@ -254,22 +265,27 @@ def test_predict_on_a_rendered_scene(view_dir):
 
 
 def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
-    from hggd_sim.detectors.hggd.detector import HggdDetector, HggdSettings
+    from hggd_sim.detectors.registry import load_policy, make_detector, with_settings
+    from hggd_sim.postprocess.ranking import TopK
 
     obs = read_observation(view_dir)
     torch.manual_seed(0)
     path = save_checkpoint(tmp_path / "random.pt", HGGD(MC).eval())
     inference = InferenceConfig(heat_threshold=0.0)
-    detector = HggdDetector(HggdSettings(checkpoint=str(path), inference=inference, bf16=False))
+    policy = with_settings(load_policy("hggd"), checkpoint=str(path), inference=inference, precision="fp32")
+    detector = make_detector(policy)
     assert not detector.privileged
     grasps = detector.detect(obs, np.random.default_rng(0))
     validate_grasps(grasps, "hggd")
-    assert len(grasps) > 0  # 7 survive the collision check with this seed and scene
+    assert len(grasps) > 0
     timings = detector.last_timings
-    assert {"preprocess", "ghm", "regions", "nmg", "decode", "collision", "nms"} <= set(timings)
-    assert len(grasps) <= detector.settings.max_grasps
+    stages = {"preprocess", "ghm", "regions", "nmg", "decode"} | {f"post.{n}" for n in policy.pipeline.names}
+    assert stages <= set(timings)
+    (top_k,) = [s for s in policy.pipeline.stages if isinstance(s, TopK)]
+    assert len(grasps) <= top_k.settings.max_grasps
     # What survives is a subset of the network's candidates, in the world frame; a grasp
     # whose fingertips would reach the table is moved back along its approach (grasp x).
+    # The same call again, on the runtime the detector chose, gives those candidates.
     found, _ = predict(
         detector.model,
         obs.rgb,
@@ -277,8 +293,9 @@ def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
         obs.K,
         inference,
         np.random.default_rng(0),
-        False,
-        detector.fused_nmg,
+        detector.bf16,
+        detector.nmg,
+        ghm=detector.ghm,
     )
     candidates = obs.T_world_camera @ found.T_camera_grasp
     moved = 0
@@ -290,6 +307,9 @@ def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
         assert match.any() and np.isclose(found.score[match], s).any()
         moved += int(not (match & (back < 1e-6)).any())
     assert moved < len(grasps)  # most are returned where the network put them
+    # The pipeline saw exactly those candidates as the detector's raw grasps.
+    np.testing.assert_allclose(detector.last_raw.T_world_grasp, candidates, atol=1e-9)
+    np.testing.assert_allclose(detector.last_raw.score, found.score)
 
 
 def test_detection_runs_numpy_s_blas_on_one_thread(view_dir, tmp_path, monkeypatch):

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from hggd_sim.errors import ConfigError
-from hggd_sim.grasp.antipodal import AntipodalConfig
+from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.labels import dataset as ds
 from hggd_sim.labels.scene_labels import SceneLabelConfig
 from hggd_sim.labels.view_labels import read_view_labels
@@ -124,7 +125,7 @@ def test_dataset_files_resume_and_eval_offline(tmp_path, monkeypatch, capsys):
     # Scenes labelled against another gripper model are refused too (the card says nothing of it).
     meta_path = out / "scenes" / "00000" / "scene.json"
     meta = json.loads(meta_path.read_text())
-    assert meta["gripper"] == ds.GRIPPER_DIGEST
+    assert meta["gripper"] == ROBOTIQ_2F85.digest
     meta.pop("gripper")
     meta_path.write_text(json.dumps(meta))
     (out / "scenes" / "00001" / ds.DONE).unlink()
@@ -132,7 +133,7 @@ def test_dataset_files_resume_and_eval_offline(tmp_path, monkeypatch, capsys):
         ds.generate_dataset(spec, out, progress=False)
     assert calls == [1]
     # eval-offline still judges such a split, and says which gripper its labels were made with.
-    assert result["labels_gripper"] == result["gripper"] == ds.GRIPPER_DIGEST
+    assert result["labels_gripper"] == result["gripper"] == ROBOTIQ_2F85.digest
     assert main(["eval-offline", "--data", str(out), "--split", "train", "--policy", "random"]) == 0
     assert f"labels were made with gripper model {ds.UNRECORDED_GRIPPER}" in capsys.readouterr().out
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from hggd_sim.grasp.antipodal import AntipodalConfig
+from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
 from hggd_sim.labels import object_grasps as og
 
 SMALL = AntipodalConfig(n_surface_points=120, n_approach=4)
@@ -32,7 +34,7 @@ def test_parameters_and_seed_are_part_of_the_key(box_object, tmp_path, monkeypat
     monkeypatch.setattr(og, "SAMPLER_VERSION", og.SAMPLER_VERSION + 1)
     assert og.entry_name(box_object, SMALL, 0) != a  # a newer sampler never reads old entries
     monkeypatch.undo()
-    monkeypatch.setattr(og, "GRIPPER_DIGEST", "another-gripper")
+    monkeypatch.setattr(og, "ROBOTIQ_2F85", replace(og.ROBOTIQ_2F85, digest="another-gripper"))
     assert og.entry_name(box_object, SMALL, 0) != a  # nor does another gripper model
     monkeypatch.undo()
     assert og.entry_name(box_object, AntipodalConfig(n_surface_points=121, n_approach=4), 0) != a

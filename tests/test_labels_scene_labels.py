@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hggd_sim.grasp.antipodal import AntipodalConfig
-from hggd_sim.grasp.collision import gripper_hull_collisions
+from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
+from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
 from hggd_sim.grasp.nms import LABEL_NMS, rotation_distance
 from hggd_sim.labels.scene_labels import SceneLabelConfig, placed_object_grasps, scene_hulls, scene_labels
 from hggd_sim.transforms import make_T

@@ -7,9 +7,9 @@ import pytest
 import trimesh
 
 from hggd_sim.objects import decompose
+from hggd_sim.objects.cache_build import build_cache
 from hggd_sim.objects.decompose import (
     DecompositionParams,
-    build_cache,
     hull_excess_m,
     lookup,
     mesh_outside_hulls_m,

@@ -8,9 +8,10 @@ import pytest
 from conftest import SMALL_TASK
 
 from hggd_sim.detectors.registry import load_policy
+from hggd_sim.postprocess.pipeline import DEFAULT_STAGES
 from hggd_sim.protocol.diagnose import DiagnosisError, diagnose, format_diagnosis
 from hggd_sim.protocol.records import AttemptRecord
-from hggd_sim.protocol.runner import RunRequest, run
+from hggd_sim.protocol.run import RunRequest, run
 from hggd_sim.task import load_task
 
 pytestmark = pytest.mark.slow
@@ -38,7 +39,7 @@ def test_every_attempt_on_the_object_is_replayed_and_judged(small_run):
     assert [(d.episode, d.attempt, d.outcome) for d in found] == on_object
     assert all(d.replayed for d in found)  # the judging did not change the simulation
     for d in found:
-        assert d.candidates_covering is None  # antipodal has no pre-processing candidates
+        assert 0 <= d.candidates_covering <= d.labels  # the raw grasps, before the pipeline
         assert 0 <= d.returned_covering <= d.labels
         assert d.quality is not None and 0.0 <= d.quality <= 1.0 and d.free is not None
         assert abs(sum(v * v for v in d.up_in_object) - 1.0) < 1e-3
@@ -73,6 +74,20 @@ def test_a_run_whose_settings_no_longer_resolve_is_refused(small_run, tmp_path):
     (copy / "config.json").write_text(json.dumps(config))
     name = next(r.object_name for r in _rows(small_run) if r.object_name)
     with pytest.raises(DiagnosisError, match="task_settings.gripper"):
+        diagnose(copy, name)
+
+
+def test_a_stored_pipeline_that_no_longer_loads_is_refused(small_run, tmp_path):
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for f in ("attempts.jsonl", "episodes.jsonl"):
+        (copy / f).write_text((small_run / f).read_text())
+    config = json.loads((small_run / "config.json").read_text())
+    assert [t["stage"] for t in config["policy_settings"]["pipeline"]] == list(DEFAULT_STAGES)
+    config["policy_settings"]["pipeline"][2]["stage"] = "no-such-stage"
+    (copy / "config.json").write_text(json.dumps(config))
+    name = next(r.object_name for r in _rows(small_run) if r.object_name)
+    with pytest.raises(DiagnosisError, match=r"pipeline\[2\]\.stage"):
         diagnose(copy, name)
 
 

@@ -22,6 +22,7 @@ from hggd_sim.protocol.metrics import (
 )
 from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord, RecordError
+from hggd_sim.protocol.statistics import BootstrapSettings, EpisodeCounts, episode_intervals
 
 P = "[[1,0,0,0.1],[0,1,0,0],[0,0,1,0.02],[0,0,0,1]]"
 G = '{"T_world_grasp":' + P + ',"width_m":0.04,"score":0.9}'
@@ -158,9 +159,34 @@ def test_summary_by_hand(run_files, tmp_path):
     for key, value in expected.items():
         assert data[key] == pytest.approx(value), key
     assert data["attempts_per_object"] == pytest.approx(10 / 6)
-    # Wilson for 6/10: centre 0.79208 / 1.38416, half 1.96 sqrt(0.024 + 0.009604) / 1.38416
-    lo, hi = data["grasp_success_rate_ci95"]
+    # The attempt-level extra, Wilson for 6/10: centre 0.79208 / 1.38416, half 1.96 sqrt(0.024 +
+    # 0.009604) / 1.38416.
+    lo, hi = data["grasp_success_rate_ci95_wilson_attempt_level"]
     assert lo == pytest.approx(0.312670, abs=1e-6) and hi == pytest.approx(0.831822, abs=1e-6)
+    # The headline intervals are the episode bootstrap's with the recorded default settings.
+    assert data["interval"] == {
+        "method": "episode_bootstrap_percentile",
+        "resamples": 2000,
+        "seed": 0,
+        "level": 0.95,
+    }
+    rates = episode_intervals(EpisodeCounts.from_records(attempts, episodes), BootstrapSettings())
+    for key, rate in (
+        ("grasp_success_rate_ci95", rates.grasp_success_rate),
+        ("completion_rate_ci95", rates.completion_rate),
+        ("declutter_rate_ci95", rates.declutter_rate),
+    ):
+        assert data[key] == [rate.low, rate.high], key
+    # Per episode the success rates are 3/4, 1/3, 1/2, 1/1 and the completions 1, 0, 0, 0: every
+    # resample's pooled rate lies between the extremes, and the interval holds the estimate.
+    lo, hi = data["grasp_success_rate_ci95"]
+    assert 1 / 3 <= lo < 0.6 < hi <= 1.0
+    assert data["completion_rate_ci95"][0] == 0.0 and 0.25 < data["completion_rate_ci95"][1] <= 1.0
+    # The resampling seed is recorded; another seed changes the intervals only, not the rates.
+    other = summarize(
+        attempts, episodes, task="pile", policy="oracle", seed=0, bootstrap=BootstrapSettings(seed=1)
+    )
+    assert other.interval["seed"] == 1 and other.grasp_success_rate == s.grasp_success_rate
     # perception over all 12 rows: (0.6 + 0.7) / 2; planning over the 10 rows that planned:
     # (0.10 + 0.12) / 2; execution over the 9 executed rows 1,3,4,5,6,7,8,9,10: 6.
     assert data["median_perception_s"] == pytest.approx(0.65)
@@ -169,10 +195,25 @@ def test_summary_by_hand(run_files, tmp_path):
     assert Summary.from_dict(data) == s
 
 
+def test_summary_json_written_before_episode_intervals_reads_back(run_files):
+    attempts, episodes = run_files
+    data = summarize(attempts, episodes, task="pile", policy="oracle", seed=0).to_dict()
+    old = {
+        k: v for k, v in data.items() if k not in ("completion_rate_ci95", "declutter_rate_ci95", "interval")
+    }
+    old["grasp_success_rate_ci95"] = old.pop("grasp_success_rate_ci95_wilson_attempt_level")
+    s = Summary.from_dict(old)
+    assert s.grasp_success_rate_ci95_wilson_attempt_level == tuple(old["grasp_success_rate_ci95"])
+    assert s.grasp_success_rate_ci95 is None and s.interval is None and s.completion_rate_ci95 is None
+    assert json.loads(s.to_json())["grasp_success_rate_ci95"] is None
+
+
 def test_empty_summary_is_valid_json():
     s = summarize([], [], task="pile", policy="random", seed=7)
     data = json.loads(s.to_json())
     assert data["grasp_success_rate"] is None and data["grasp_success_rate_ci95"] == [0.0, 1.0]
+    assert data["grasp_success_rate_ci95_wilson_attempt_level"] == [0.0, 1.0]
+    assert data["completion_rate_ci95"] == [0.0, 1.0] and data["declutter_rate_ci95"] == [0.0, 1.0]
     assert data["median_execution_s"] is None and data["episodes"] == 0
     assert not any(isinstance(v, float) and math.isnan(v) for v in data.values())
 

@@ -14,7 +14,7 @@ from conftest import ORACLE_FAST, SMALL_TASK
 
 from hggd_sim.detectors.registry import load_policy
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
-from hggd_sim.protocol.runner import RunRequest, run
+from hggd_sim.protocol.run import RunRequest, run
 from hggd_sim.task import load_task
 
 
@@ -137,10 +137,10 @@ def test_recorded_episode_verifies_and_holds_the_expected_entities(small_task, t
         ent.CLOUD,
         ent.GRASP_PROPOSALS,
         ent.OUTCOME_LOG,
-        "world/scene/object_00",
+        "world/scene/table",
     ):
         assert "/" + entity in paths, entity
-    assert any(p.startswith("/world/scene/ur5e") for p in paths)
+    assert any(p.startswith("/world/robot/ur5e") for p in paths)
     # Body poses were logged over sim time at about 25 Hz, not only once per attempt.
-    obj = [c for c in RrdReader(path).store().stream() if c.entity_path == "/world/scene/object_00"]
-    assert sum(c.num_rows for c in obj) > 20
+    link = "/world/robot/ur5e\\/wrist_3_link"
+    assert sum(c.num_rows for c in RrdReader(path).store().stream() if c.entity_path == link) > 20

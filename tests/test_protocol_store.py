@@ -16,6 +16,7 @@ from hggd_sim.protocol.records import (
     EpisodeRecord,
     RecordError,
 )
+from hggd_sim.protocol.run import earlier_values
 from hggd_sim.protocol.store import (
     ATTEMPTS_FILE,
     EPISODES_FILE,
@@ -252,10 +253,11 @@ def test_mismatch_message_shows_both_values(tmp_path):
 
 def test_a_run_with_other_weights_is_not_resumed_unless_made_before_the_field(tmp_path):
     out = tmp_path / "run"
+    earlier = earlier_values()
     ours = RunConfig("pile", "hggd", 0, CONFIG.task_settings, {"settings": {}, "checkpoint_sha256": "ab"})
     RunStore.open(out, ours).close()
     policy = {"settings": {}, "checkpoint_sha256": "cd"}
-    retrained = RunConfig("pile", "hggd", 0, CONFIG.task_settings, policy)
+    retrained = RunConfig("pile", "hggd", 0, CONFIG.task_settings, policy, earlier_values=earlier)
     with pytest.raises(RunConfigMismatch, match="stored 'ab', requested 'cd'") as err:
         RunStore.open(out, retrained)
     assert err.value.field == "policy_settings.checkpoint_sha256"
@@ -263,28 +265,40 @@ def test_a_run_with_other_weights_is_not_resumed_unless_made_before_the_field(tm
     del stored["policy_settings"]["checkpoint_sha256"]  # as written before the field existed
     (out / "config.json").write_text(json.dumps(stored))
     RunStore.open(out, retrained).close()  # resumes as it did then
-    other = RunConfig("pile", "hggd", 0, CONFIG.task_settings, {**policy, "settings": {"k": 1}})
+    other = RunConfig(
+        "pile", "hggd", 0, CONFIG.task_settings, {**policy, "settings": {"k": 1}}, earlier_values=earlier
+    )
     with pytest.raises(RunConfigMismatch) as err:  # the other fields are still compared
         RunStore.open(out, other)
     assert err.value.field == "policy_settings.settings.k"
 
 
-def test_a_run_made_before_a_behaviour_switch_resumes_only_with_its_old_value(tmp_path):
+def test_a_run_made_before_a_switch_resumes_only_with_the_value_its_maker_names(tmp_path):
     out = tmp_path / "run"
+    earlier = {"policy_settings.settings.switch": False}
 
-    def config(**settings):
-        return RunConfig("pile", "hggd-clear", 0, CONFIG.task_settings, {"settings": settings})
+    def config(known=earlier, **settings):
+        return RunConfig(
+            "pile", "some-policy", 0, CONFIG.task_settings, {"settings": settings}, earlier_values=known
+        )
 
-    RunStore.open(out, config(occlusion_band_m=0.015)).close()  # as made before the field existed
-    RunStore.open(out, config(occlusion_band_m=0.015, fallback_to_unchecked=False)).close()
+    RunStore.open(out, config(band_m=0.015)).close()  # as made before the field existed
+    RunStore.open(out, config(band_m=0.015, switch=False)).close()
     with pytest.raises(RunConfigMismatch, match="stored False, requested True") as err:
-        RunStore.open(out, config(occlusion_band_m=0.015, fallback_to_unchecked=True))
-    assert err.value.field == "policy_settings.settings.fallback_to_unchecked"
-    # Grasp moves came later still: the run had none, so asking for them is refused.
-    RunStore.open(out, config(occlusion_band_m=0.015, repair_back_m=0.0, repair_side_m=0.0)).close()
-    with pytest.raises(RunConfigMismatch) as err:
-        RunStore.open(out, config(occlusion_band_m=0.015, repair_back_m=0.0, repair_side_m=0.005))
-    assert err.value.field == "policy_settings.settings.repair_side_m"
+        RunStore.open(out, config(band_m=0.015, switch=True))
+    assert err.value.field == "policy_settings.settings.switch"
+    # The store itself knows no policy's fields: without the maker's earlier value, refused.
+    with pytest.raises(RunConfigMismatch, match="stored '<absent>', requested False"):
+        RunStore.open(out, config({}, band_m=0.015, switch=False))
+    with pytest.raises(ConfigError, match="earlier_values"):
+        config({"settings.switch": False})
+
+
+def test_the_store_knows_no_detector_fields():
+    from hggd_sim.protocol import store
+
+    assert set(store.STORE_EARLIER_VALUES) == {"environment", "environment.compute", "environment.cpu"}
+    assert "policy_settings.checkpoint_sha256" in earlier_values()
 
 
 def test_a_run_made_before_the_preprocess_mode_was_recorded_resumes_only_with_auto(tmp_path):
@@ -292,7 +306,7 @@ def test_a_run_made_before_the_preprocess_mode_was_recorded_resumes_only_with_au
 
     def config(**decomposition):
         task = {"scene": {"decomposition": {"threshold": 0.08, **decomposition}}}
-        return RunConfig("pile", "hggd", 0, task, {"settings": {}})
+        return RunConfig("pile", "hggd", 0, task, {"settings": {}}, earlier_values=earlier_values())
 
     RunStore.open(out, config()).close()  # as made before the field existed
     RunStore.open(out, config(preprocess_mode="auto")).close()
@@ -303,13 +317,13 @@ def test_a_run_made_before_the_preprocess_mode_was_recorded_resumes_only_with_au
 
 def test_a_run_made_with_other_gripper_boxes_is_not_resumed(tmp_path):
     from hggd_sim.detectors.registry import load_policy
-    from hggd_sim.grasp.gripper import GEOMETRY_DIGEST
-    from hggd_sim.protocol.runner import run_config
+    from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+    from hggd_sim.protocol.run import run_config
     from hggd_sim.task import load_task
 
     out = tmp_path / "run"
     config = run_config(load_task("pile"), load_policy("random"), 0)
-    assert config.task_settings["gripper"] == GEOMETRY_DIGEST
+    assert config.task_settings["gripper"] == ROBOTIQ_2F85.digest
     RunStore.open(out, config).close()
     RunStore.open(out, config).close()  # the same gripper: resumes
     stored = json.loads((out / "config.json").read_text())
@@ -345,7 +359,7 @@ def test_a_new_run_records_its_environment(tmp_path):
     import mujoco
 
     from hggd_sim.detectors.registry import load_policy
-    from hggd_sim.protocol.runner import run_config
+    from hggd_sim.protocol.run import run_config
     from hggd_sim.task import load_task
 
     out = tmp_path / "run"
@@ -363,7 +377,7 @@ def test_torch_threads_are_the_policys_then_the_workers_then_torchs(tmp_path):
     import torch
 
     from hggd_sim.detectors.registry import load_policy
-    from hggd_sim.protocol.runner import run_config, torch_threads
+    from hggd_sim.protocol.run import run_config, torch_threads
     from hggd_sim.task import load_task
 
     hggd = load_policy("hggd")

@@ -1,4 +1,5 @@
-"""Executing grasps on a live scene (hggd_sim.robot.execute, planning, reset)."""
+"""Executing grasps on a live scene (hggd_sim.robot.execute, planning, reset): what the
+executor measures, and the outcome the default success rule gives it."""
 
 from __future__ import annotations
 
@@ -10,12 +11,14 @@ from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.frames import pinch_pose_from_grasp, top_down_grasp
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.protocol.outcomes import Outcome
+from hggd_sim.protocol.success import SuccessRule
 from hggd_sim.robot.box_scene import BoxSpec, box_scene
 from hggd_sim.robot.execute import ExecutionOptions, GraspExecutor, execute_grasp
-from hggd_sim.robot.outcomes import objects_between_fingers
-from hggd_sim.robot.planning import PlanningOptions
+from hggd_sim.robot.measurement import AttemptMeasurement
+from hggd_sim.robot.planning import MAX_LIFT_M, PlanningOptions, line_poses
 from hggd_sim.robot.reset import remove_object, return_home
 from hggd_sim.robot.selection import select_grasp
+from hggd_sim.robot.state_checks import objects_between_fingers
 from hggd_sim.scene.parking import is_parked
 
 BOX = BoxSpec(half_size_m=(0.025, 0.025, 0.04), mass_kg=0.15, friction=1.0)
@@ -47,18 +50,26 @@ def box_pos(executor: GraspExecutor, data: mujoco.MjData, i: int = 0) -> np.ndar
     return data.xpos[executor.handles.object_body[i]].copy()
 
 
+def outcome(result: AttemptMeasurement) -> Outcome:
+    """The outcome of a measured attempt under the default success rule."""
+    return SuccessRule().classify(result).outcome
+
+
 def test_top_down_grasp_lifts_the_box(scene, data) -> None:
     _, _, ex = scene
     start = box_pos(ex, data)
     result = ex.execute(data, GOOD, width_m=0.05)
-    assert result.outcome == Outcome.SUCCESS, result.detail
-    assert result.object_index == 0
+    assert outcome(result) == Outcome.SUCCESS, result
+    assert result.object_index == 0 and result.grasp_index == 0 and result.proposed == 1
+    assert result.closed_on_object and result.held_at_end and not result.fell_out
+    assert result.hold_ran_s == pytest.approx(ex.options.hold_s)
     end = box_pos(ex, data)
     assert end[2] - start[2] >= 0.10
+    assert end[2] - start[2] <= ex.options.planning.lift_m + 0.005  # lifted by the plan's lift
     assert result.rise_m == pytest.approx(end[2] - start[2])
     assert np.linalg.norm(end[:2] - GOOD[:2, 3]) < 0.01  # lifted straight up
     assert objects_between_fingers(data, ex.handles) == [0]
-    assert result.knocked_off == ()
+    assert result.left_table == ()
     assert result.sim_time_s > ex.options.hold_s
     assert result.planning_s > 0 and result.execution_s > 0
 
@@ -67,7 +78,8 @@ def test_grasp_beside_the_box_closes_on_air(scene, data) -> None:
     _, _, ex = scene
     start = box_pos(ex, data)
     result = ex.execute(data, BESIDE, width_m=0.05)
-    assert result.outcome == Outcome.EMPTY
+    assert outcome(result) == Outcome.EMPTY
+    assert not result.closed_on_object and result.contact == "" and result.hold_ran_s == 0.0
     assert result.object_index == 0  # the nearest object
     assert np.linalg.norm(box_pos(ex, data) - start) < 1e-3
     assert objects_between_fingers(data, ex.handles) == []
@@ -77,8 +89,8 @@ def test_far_grasp_is_unreachable_and_leaves_the_state_alone(scene, data) -> Non
     model, _, ex = scene
     before = (data.qpos.copy(), data.qvel.copy(), data.ctrl.copy(), data.time)
     result = ex.execute(data, FAR, width_m=0.05)
-    assert result.outcome == Outcome.UNREACHABLE
-    assert "IK did not converge" in result.detail
+    assert outcome(result) == Outcome.UNREACHABLE and not result.ran_physics
+    assert "IK did not converge" in result.plan_failure
     assert result.execution_s == 0.0 and result.sim_time_s == 0.0
     np.testing.assert_array_equal(data.qpos, before[0])
     np.testing.assert_array_equal(data.qvel, before[1])
@@ -133,8 +145,8 @@ def test_a_pre_grasp_out_of_reach_when_raised_is_reached_directly(scene, data) -
 def test_grasp_through_the_table_is_rejected(scene, data) -> None:
     _, _, ex = scene
     result = ex.execute(data, IN_TABLE, width_m=0.05)
-    assert result.outcome in (Outcome.UNREACHABLE, Outcome.COLLISION)
-    assert "fingertips" in result.detail
+    assert outcome(result) == Outcome.UNREACHABLE
+    assert "fingertips" in result.plan_failure
 
 
 def test_kinematic_check_catches_the_table_and_restores_margins(scene, data) -> None:
@@ -171,9 +183,9 @@ def test_contact_during_the_approach_is_a_collision(scene, data) -> None:
     data.qpos[adr : adr + 2] = (0.1 + 0.045, 0.1)  # under the finger at x = +4.7 cm
     mujoco.mj_forward(model, data)
     result = ex.run(data, plan)
-    assert result.outcome == Outcome.COLLISION
-    assert result.object_index == 0
-    assert result.detail.startswith("approach")
+    assert outcome(result) == Outcome.COLLISION
+    assert result.object_index == 0 and not result.closed_on_object
+    assert result.contact.startswith("approach") and "object_00" in result.contact
 
 
 def test_select_grasp_takes_the_first_executable_in_rank_order(scene, data) -> None:
@@ -184,16 +196,19 @@ def test_select_grasp_takes_the_first_executable_in_rank_order(scene, data) -> N
     assert selection.index == 2 and selection.tried == 3
     assert "IK" in selection.reasons[0] and "fingertips" in selection.reasons[1]
     result = ex.attempt(data, grasps)
-    assert result.outcome == Outcome.SUCCESS and result.grasp_index == 2
-    assert result.planning_s > 0
+    assert outcome(result) == Outcome.SUCCESS and result.grasp_index == 2
+    assert result.proposed == 4 and result.planning_s > 0
 
 
 def test_attempt_without_an_executable_grasp(scene, data) -> None:
     _, _, ex = scene
     grasps = Grasps(np.stack([FAR, IN_TABLE]), np.full(2, 0.05), np.array([1.0, 0.5]))
     result = ex.attempt(data, grasps)
-    assert result.outcome == Outcome.UNREACHABLE and result.grasp_index == -1
-    assert ex.attempt(data, Grasps.empty()).outcome == Outcome.NO_GRASP
+    assert outcome(result) == Outcome.UNREACHABLE and result.grasp_index == -1
+    assert result.plan_failure.startswith("none of 2 grasps passed; best: IK")
+    assert result.execution_s == 0.0
+    nothing = ex.attempt(data, Grasps.empty())
+    assert nothing.proposed == 0 and outcome(nothing) == Outcome.NO_GRASP
 
 
 def test_object_thrown_off_the_table_is_recorded(scene, data) -> None:
@@ -201,12 +216,12 @@ def test_object_thrown_off_the_table_is_recorded(scene, data) -> None:
     dof = ex.handles.object_dof[1]
     data.qvel[dof : dof + 3] = (-2.0, 2.0, 1.0)  # the cube flies off the table
     result = ex.execute(data, GOOD, width_m=0.05)
-    assert result.outcome == Outcome.SUCCESS
-    assert result.knocked_off == (1,)
+    assert outcome(result) == Outcome.SUCCESS
+    assert result.left_table == (1,)
 
 
 def test_an_object_leaving_the_table_while_the_arm_returns_is_found(scene, data) -> None:
-    from hggd_sim.protocol.episode import off_table
+    from hggd_sim.protocol.stepper import off_table
 
     _, _, ex = scene
     active = np.array([True, True])
@@ -233,15 +248,36 @@ def test_nan_state_is_a_sim_error_not_an_exception(scene, data, mujoco_warnings)
     model, _, ex = scene
     data.qvel[ex.handles.object_dof[1]] = np.nan
     result = execute_grasp(model, data, GOOD, 0.05, executor=ex)
-    assert result.outcome == Outcome.SIM_ERROR
-    assert "invalid" in result.detail
+    assert outcome(result) == Outcome.SIM_ERROR
+    assert "invalid" in result.sim_error and result.object_index == -1
     assert any("QVEL" in w for w in mujoco_warnings)  # MuJoCo noticed and reset the state
 
 
-def test_options_refuse_a_lift_lower_than_the_success_rise() -> None:
-    with pytest.raises(ConfigError, match="planning.lift_m"):
-        ExecutionOptions(success_rise_m=0.12)
-    ExecutionOptions(success_rise_m=0.12, planning=PlanningOptions(lift_m=0.15))
+def test_options_refuse_a_lift_the_planner_cannot_run() -> None:
+    for lift in (0.0, MAX_LIFT_M + 0.01):
+        with pytest.raises(ConfigError, match="lift_m"):
+            PlanningOptions(lift_m=lift)
+    with pytest.raises(ConfigError, match="fallen_rise_m"):
+        ExecutionOptions(fallen_rise_m=0.2)  # above the default lift
+    ExecutionOptions(fallen_rise_m=0.2, planning=PlanningOptions(lift_m=0.25))
+
+
+def test_the_highest_lift_is_reached_from_the_workspace_centre() -> None:
+    """MAX_LIFT_M: a top-down grasp 3 cm above the table at the centre lifts that far at any
+    yaw, and 5 cm higher is out of reach."""
+    model, data = box_scene([CUBE])
+    ex = GraspExecutor(model, options=ExecutionOptions(planning=PlanningOptions(lift_m=MAX_LIFT_M)))
+    for yaw in np.radians([0.0, 45.0, 90.0, 135.0]):
+        plan = ex.plan(data, top_down_grasp((0.0, 0.0, 0.03), yaw), 0.05).plan
+        assert plan is not None, yaw
+        top = ex.ik.forward(plan.lift[-1])
+        assert top[2, 3] - ex.handles.table_top_z == pytest.approx(MAX_LIFT_M + 0.03, abs=2e-3)
+        for up_m, reached in ((0.01, True), (0.05, False)):
+            higher = top.copy()
+            higher[2, 3] += up_m
+            line = line_poses(top, higher, 0.01)[1:]
+            results = ex.ik.solve_path(line, plan.lift[-1])
+            assert (len(results) == len(line) and results[-1].converged) == reached, (yaw, up_m)
 
 
 def test_heavy_slippery_box_slips() -> None:
@@ -249,15 +285,17 @@ def test_heavy_slippery_box_slips() -> None:
     ex = GraspExecutor(model)
     model.geom_friction[ex.handles.pad_geom, 0] = 0.2
     result = ex.execute(data, GOOD, width_m=0.05)
-    assert result.outcome == Outcome.SLIPPED
+    assert outcome(result) == Outcome.SLIPPED
+    assert result.closed_on_object and result.fell_out and not result.held_at_end
     assert result.object_index == 0 and result.rise_m < 0.05
+    assert result.hold_ran_s < ex.options.hold_s
 
 
 def test_remove_object_and_return_home() -> None:
     model, data = box_scene([BOX])
     ex = GraspExecutor(model)
     home_pinch = data.site_xpos[ex.handles.pinch_site].copy()
-    assert ex.execute(data, GOOD, 0.05).outcome == Outcome.SUCCESS
+    assert outcome(ex.execute(data, GOOD, 0.05)) == Outcome.SUCCESS
     remove_object(model, data, ex.handles, 0)
     body = ex.handles.object_body[0]
     parked = data.xpos[body].copy()
@@ -269,7 +307,7 @@ def test_remove_object_and_return_home() -> None:
     mujoco.mj_step(model, data, 250)
     np.testing.assert_allclose(data.xpos[body], parked, atol=1e-6)  # weightless, no drift
     # The scene is empty now: a grasp at the old spot closes on nothing.
-    assert ex.execute(data, GOOD, 0.05).outcome == Outcome.EMPTY
+    assert outcome(ex.execute(data, GOOD, 0.05)) == Outcome.EMPTY
 
 
 @pytest.mark.parametrize("yaw", np.linspace(-np.pi, np.pi, 9))

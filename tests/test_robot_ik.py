@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from hggd_sim.grasp.frames import top_down_grasp
+from hggd_sim.robot.arm import PINCH_SITE, RobotPlacement
 from hggd_sim.robot.box_scene import box_scene
 from hggd_sim.robot.ik import ArmIK, IKOptions
-from hggd_sim.robot.model import PINCH_SITE, RobotPlacement
 from hggd_sim.robot.planning import line_poses
 from hggd_sim.transforms import rotation_angle
 

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hggd_sim.robot.arm import RobotPlacement
 from hggd_sim.robot.box_scene import box_scene
 from hggd_sim.robot.handles import RobotHandles
-from hggd_sim.robot.model import RobotPlacement
 from hggd_sim.robot.trajectory import (
     MIN_JERK_PEAK_RATE,
     arm_inertia_over_kp,

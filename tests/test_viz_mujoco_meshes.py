@@ -97,7 +97,37 @@ def test_body_frame_meshes_land_on_the_geoms(scene):
         body_poses(m, d, ["nobody"])
 
 
-def test_record_scene_from_a_mujoco_model(scene, tmp_path):
+SCENE_XML = """
+<mujoco>
+  <worldbody>
+    <geom name="floor" type="plane" size="0.5 0.5 0.1" rgba="0.5 0.5 0.5 1"/>
+    <geom name="table" type="box" size="0.3 0.3 0.01" rgba="0.6 0.4 0.2 1"/>
+    <geom name="park_shelf" type="box" size="0.1 0.1 0.01" pos="1 0 0" rgba="1 1 1 1"/>
+    <body name="object_00" pos="0.1 0.2 0.3" euler="0 0 90">
+      <freejoint/>
+      <geom type="box" size="0.01 0.02 0.03" rgba="1 0 0 1" mass="0.2"/>
+    </body>
+    <body name="object_01" pos="1 0 0.1">
+      <freejoint/>
+      <geom type="sphere" size="0.02" rgba="0 1 0 1"/>
+    </body>
+    <body name="ur5e/base" pos="-0.3 0 0">
+      <geom type="cylinder" size="0.05 0.05" rgba="0 0 1 1"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_record_scene_uses_the_episode_layout(tmp_path):
+    model = mujoco.MjModel.from_xml_string(SCENE_XML)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    objects = [
+        SimpleNamespace(name="cracker_box", set_name="ycb"),
+        SimpleNamespace(name="pear", set_name="ycb"),
+    ]
+    scene = SimpleNamespace(model=model, data=data, objects=objects, active=np.array([True, False]))
     rng = np.random.default_rng(0)
     depth = rng.uniform(0.4, 0.9, size=(6, 8)).astype(np.float32)
     depth[:2] = 0.0  # invalid rows
@@ -113,14 +143,29 @@ def test_record_scene_from_a_mujoco_model(scene, tmp_path):
     )
     assert result.returncode == 0, result.stdout + result.stderr
     chunks = list(RrdReader(path).store().stream())
-    entities = {c.entity_path for c in chunks if not c.entity_path.startswith("/__")}
-    assert {"/world/scene/box", "/world/scene/multi", "/world/scene/world"} <= entities
-    assert "/world/scene/hidden" not in entities
-    cloud = next(c for c in chunks if c.entity_path == "/world/cloud").to_record_batch()
-    positions = np.array(cloud.column("Points3D:positions").to_pylist()[0])
+    assert all(c.is_static for c in chunks if not c.entity_path.startswith("/__"))
+    by_entity: dict[str, dict] = {}
+    for c in chunks:
+        batch = c.to_record_batch()
+        by_entity.setdefault(c.entity_path, {}).update(
+            {n: batch.column(n).to_pylist()[0] for n in batch.schema.names}
+        )
+    meshes = {e for e, cols in by_entity.items() if "Mesh3D:vertex_positions" in cols}
+    # the table by its geom name, the object by its own name, the robot link by its body name;
+    # no floor, no parking shelf, no removed object, no merged world body
+    assert meshes == {"/world/scene/table", "/world/objects/cracker_box", "/world/robot/ur5e\\/base"}
+    box = by_entity["/world/objects/cracker_box"]
+    assert box["name"] == ["cracker_box"] and box["set"] == ["ycb"] and box["body"] == ["object_00"]
+    assert box["mass_kg"][0] == pytest.approx(0.2)
+    np.testing.assert_allclose(box["Transform3D:translation"], [[0.1, 0.2, 0.3]], atol=1e-7)
+    R = np.array(box["Transform3D:mat3x3"][0]).reshape(3, 3).T  # rerun stores column-major
+    np.testing.assert_allclose(R, data.xmat[model.body("object_00").id].reshape(3, 3), atol=1e-7)
+    table = by_entity["/world/scene/table"]
+    np.testing.assert_allclose(table["Transform3D:translation"], [[0.0, 0.0, 0.0]], atol=1e-12)
+    positions = np.array(by_entity["/world/cloud"]["Points3D:positions"])
     assert positions.shape == (4 * 8, 3)  # the valid pixels only
     # the camera looks down from z = 1 m: points lie at z = 1 - depth
     np.testing.assert_allclose(np.sort(positions[:, 2]), np.sort(1.0 - depth[2:].ravel()), atol=1e-6)
-    packed = np.array(cloud.column("Points3D:colors").to_pylist()[0], dtype=np.uint64)
+    packed = np.array(by_entity["/world/cloud"]["Points3D:colors"], dtype=np.uint64)
     red = (packed >> np.uint64(24)) & np.uint64(0xFF)
     np.testing.assert_array_equal(red, rgb[2:, :, 0].ravel())

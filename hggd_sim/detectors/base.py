@@ -7,6 +7,10 @@ A detector is any object with
   valid answer, "no grasp found"); ``rng`` is its only source of randomness;
 * optionally ``last_timings: dict[str, float]``, seconds per stage of the last call.
 
+Its grasps are raw: :func:`hggd_sim.detectors.registry.make_detector` follows it with its
+policy's post-processing pipeline (:mod:`hggd_sim.postprocess`), whose wrapper also exposes
+``last_removed``, the grasps each stage removed.
+
 How the true scene reaches a privileged detector: the episode loop calls
 ``detector.bind_scene(scene)`` once per episode, before the first ``detect``, and only when
 ``detector.privileged`` is True; the scene is live, so ``detect`` reads the current object
@@ -25,14 +29,14 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from hggd_sim.errors import HggdSimError
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.render.observation import Observation
 
 if TYPE_CHECKING:
@@ -97,11 +101,14 @@ class Detection:
         grasps: the detector's ranked grasps (world frame).
         detect_s: wall time of the whole call, seconds.
         stage_s: the detector's ``last_timings`` after the call (empty if it has none).
+        removed: per post-processing stage name, the grasps that stage removed (world frame;
+            the detector's ``last_removed``, empty for a detector without a pipeline).
     """
 
     grasps: Grasps
     detect_s: float
     stage_s: dict[str, float]
+    removed: dict[str, Grasps] = field(default_factory=dict)
 
 
 def run_detect(detector: Detector, obs: Observation, rng: np.random.Generator) -> Detection:
@@ -110,14 +117,15 @@ def run_detect(detector: Detector, obs: Observation, rng: np.random.Generator) -
     grasps = detector.detect(observation_for(detector, obs), rng)
     detect_s = time.perf_counter() - start
     validate_grasps(grasps, detector.name)
-    return Detection(grasps, detect_s, dict(getattr(detector, "last_timings", {}) or {}))
+    timings = dict(getattr(detector, "last_timings", {}) or {})
+    return Detection(grasps, detect_s, timings, dict(getattr(detector, "last_removed", {}) or {}))
 
 
 def validate_grasps(grasps: Grasps, source: str = "detector", atol: float = 1e-6) -> None:
     """Raise :class:`DetectorError` unless ``grasps`` is a valid ranked batch.
 
     Valid: a :class:`Grasps`; finite; rotations orthonormal with determinant +1 (within
-    ``atol``); bottom rows (0, 0, 0, 1); widths in (0, MAX_WIDTH_M]; scores non-increasing.
+    ``atol``); bottom rows (0, 0, 0, 1); widths in (0, ROBOTIQ_2F85.max_width_m]; scores non-increasing.
     """
     if not isinstance(grasps, Grasps):
         raise DetectorError(f"{source}: detect must return Grasps, got {type(grasps).__name__}")
@@ -133,7 +141,7 @@ def validate_grasps(grasps: Grasps, source: str = "detector", atol: float = 1e-6
         raise DetectorError(f"{source}: grasp rotations must have determinant +1")
     if np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max() > atol:
         raise DetectorError(f"{source}: grasp transforms must end in the row (0, 0, 0, 1)")
-    if (w <= 0).any() or (w > MAX_WIDTH_M + 1e-9).any():
-        raise DetectorError(f"{source}: widths must lie in (0, {MAX_WIDTH_M}] m")
+    if (w <= 0).any() or (w > ROBOTIQ_2F85.max_width_m + 1e-9).any():
+        raise DetectorError(f"{source}: widths must lie in (0, {ROBOTIQ_2F85.max_width_m}] m")
     if (np.diff(s) > 1e-12).any():
         raise DetectorError(f"{source}: grasps must be ranked by score, best first")

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hggd_sim.errors import ConfigError
-from hggd_sim.grasp.gripper import MAX_WIDTH_M, PAD_SIZE_M, fingertip_x_m, gripper_boxes
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.scene.names import TABLE_TOP_Z
 
 #: Vertices (x, y) of the default workspace polygon, metres, counter-clockwise.
@@ -121,12 +121,12 @@ def lowest_fingertip_z(T_world_grasp: np.ndarray, contact_width_m: np.ndarray | 
     """
     T = np.asarray(T_world_grasp, dtype=np.float64)
     w = np.broadcast_to(np.asarray(contact_width_m, dtype=np.float64), (len(T),))
-    tip = fingertip_x_m(w)
+    tip = ROBOTIQ_2F85.fingertip_x_m(w)
     return (
         T[:, 2, 3]
         + T[:, 2, 0] * tip
-        - np.abs(T[:, 2, 1]) * (0.5 * w + PAD_SIZE_M[1])
-        - np.abs(T[:, 2, 2]) * 0.5 * PAD_SIZE_M[2]
+        - np.abs(T[:, 2, 1]) * (0.5 * w + ROBOTIQ_2F85.pad_size_m[1])
+        - np.abs(T[:, 2, 2]) * 0.5 * ROBOTIQ_2F85.pad_size_m[2]
     )
 
 
@@ -134,7 +134,7 @@ def max_back_m(contact_width_m: np.ndarray | float, limits: ExecutionLimits) -> 
     """How far a grasp may move back along its approach with its contacts (at grasp x = 0
     before the move, ``contact_width_m`` apart) still ``pad_contact_margin_m`` behind the
     fingertips: ``fingertip_x(contact) - pad_contact_margin_m``, metres."""
-    return fingertip_x_m(contact_width_m) - limits.pad_contact_margin_m
+    return ROBOTIQ_2F85.fingertip_x_m(contact_width_m) - limits.pad_contact_margin_m
 
 
 def lift_to_clear_table(
@@ -177,8 +177,8 @@ def table_height_m(
     width and fully open, metres (negative: below it). Moving a grasp by d (world) adds d_z."""
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
     lowest = np.full(len(T), np.inf)
-    for opening in (width_m, MAX_WIDTH_M):
-        boxes = gripper_boxes(np.broadcast_to(np.asarray(opening, dtype=np.float64), (len(T),)))
+    for opening in (width_m, ROBOTIQ_2F85.max_width_m):
+        boxes = ROBOTIQ_2F85.boxes(np.broadcast_to(np.asarray(opening, dtype=np.float64), (len(T),)))
         centre_z = T[:, 2, 3, None] + np.einsum("nj,nbj->nb", T[:, 2, :3], boxes.center)
         reach_z = np.einsum("nbj,nj->nb", boxes.half_extent, np.abs(T[:, 2, :3]))
         lowest = np.minimum(lowest, (centre_z - reach_z).min(axis=1, initial=np.inf))
@@ -188,5 +188,5 @@ def table_height_m(
 def table_free(T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits) -> np.ndarray:
     """(N,) bool, no 2F-85 box reaches below the table top at the grasp width nor fully open
     (a box touching the table top counts as reaching it, as in
-    :func:`hggd_sim.grasp.collision.gripper_hull_collisions`)."""
+    :func:`hggd_sim.grasp.gripper_collision.gripper_hull_collisions`)."""
     return table_height_m(T_world_grasp, width_m, limits) > 0.0

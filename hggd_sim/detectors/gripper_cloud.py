@@ -1,9 +1,9 @@
 """Observed points inside the 2F-85's collision boxes: the exact gripper against a point cloud.
 
-:func:`hggd_sim.grasp.collision.point_cloud_collisions` is HGGD's check with simple finger
+:func:`hggd_sim.grasp.gripper_collision.point_cloud_collisions` is HGGD's check with simple finger
 boxes. The 2F-85 is wider than its pads: open, its follower and coupler links reach
 74 mm from the axis against the pads' 51 mm, and its palm is 75 mm across. This check
-counts cloud points inside any of the boxes of :func:`hggd_sim.grasp.gripper.gripper_boxes`
+counts cloud points inside any of the boxes of :meth:`~hggd_sim.grasp.gripper.GripperModel.boxes`
 at a given opening, e.g. fully open for the approach. Points between the jaws are in no
 box, so an object to be grasped does not count against its grasp.
 """
@@ -16,7 +16,8 @@ from itertools import chain
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hggd_sim.grasp.gripper import BOX_NAMES, GripperBoxes, gripper_boxes
+from hggd_sim.grasp.gripper import GripperBoxes, GripperModel
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.render.pointcloud import pixel_rays
 from hggd_sim.transforms import invert
 
@@ -27,10 +28,11 @@ def gripper_box_point_counts(
     points: np.ndarray,
     tree: cKDTree | None = None,
     grasps_per_batch: int = 256,
-    names: tuple[str, ...] = BOX_NAMES,
+    names: tuple[str, ...] | None = None,
     inflate_m: float = 0.0,
+    gripper: GripperModel = ROBOTIQ_2F85,
 ) -> np.ndarray:
-    """(N,) int64, how many of the points lie inside some 2F-85 box of each grasp.
+    """(N,) int64, how many of the points lie inside some gripper box of each grasp.
 
     Args:
         T_world_grasp: (N, 4, 4) grasp frames (any frame of ``points``).
@@ -38,9 +40,10 @@ def gripper_box_point_counts(
         points: (M, 3) points in the same frame, metres.
         tree: a KD-tree over ``points`` (built if not given).
         grasps_per_batch: grasps handled per vectorised batch (bounds memory).
-        names: the boxes checked (:data:`BOX_NAMES`; default all).
+        names: the boxes checked (of ``gripper.box_names``; None: all).
         inflate_m: each box grows by this on every side: a point closer than that to a
             box counts as inside it (a clearance margin).
+        gripper: the gripper whose boxes are placed.
     """
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
     n = len(T)
@@ -48,8 +51,8 @@ def gripper_box_point_counts(
     counts = np.zeros(n, dtype=np.int64)
     if n == 0 or len(points) == 0:
         return counts
-    boxes = _boxes(opening_m, n)
-    pick = [BOX_NAMES.index(name) for name in names]
+    boxes = _boxes(opening_m, n, gripper)
+    pick = [gripper.box_names.index(name) for name in (gripper.box_names if names is None else names)]
     half = boxes.half_extent[:, pick] + inflate_m  # (N, B, 3), grasp frame
     R = T[:, :3, :3]
     centre = np.einsum("nij,nbj->nbi", R, boxes.center[:, pick]) + T[:, None, :3, 3]  # world
@@ -75,14 +78,14 @@ def gripper_box_point_counts(
     return counts
 
 
-def _boxes(opening_m: np.ndarray | float, n: int) -> GripperBoxes:
-    """:func:`gripper_boxes` of n grasps; one opening for all is computed once."""
+def _boxes(opening_m: np.ndarray | float, n: int, gripper: GripperModel) -> GripperBoxes:
+    """The gripper's boxes of n grasps; one opening for all is computed once."""
     opening = np.asarray(opening_m, dtype=np.float64)
     if opening.ndim == 0:
-        one = gripper_boxes(opening)
+        one = gripper.boxes(opening)
         center, half = (np.broadcast_to(a, (n, *a.shape)) for a in (one.center, one.half_extent))
         return GripperBoxes(one.names, center, half)
-    return gripper_boxes(np.broadcast_to(opening, (n,)))
+    return gripper.boxes(np.broadcast_to(opening, (n,)))
 
 
 @lru_cache(maxsize=8)
@@ -117,6 +120,7 @@ def occluded_finger_points(
     surface_m: float = 0.005,
     table_top_z: float = 0.0,
     spacing_m: float = 0.005,
+    gripper: GripperModel = ROBOTIQ_2F85,
 ) -> np.ndarray:
     """(N,) int64, finger sample points just behind the observed surface, in unseen space.
 
@@ -125,14 +129,15 @@ def occluded_finger_points(
     truncated signed distance field is): a finger placed there is inside the object whose
     front the camera saw. Points less than ``surface_m`` behind the surface count as on it
     (depth noise); pixels that see the table are not objects (the table is checked apart).
-    The finger boxes (``FINGER_BOXES`` at ``width_m``) are sampled every ``spacing_m``.
+    The finger boxes (``FINGER_BOXES`` of ``gripper`` at ``width_m``) are sampled every
+    ``spacing_m``.
     """
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
     n = len(T)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    boxes = _boxes(width_m, n)
-    pick = [BOX_NAMES.index(name) for name in FINGER_BOXES]
+    boxes = _boxes(width_m, n, gripper)
+    pick = [gripper.box_names.index(name) for name in FINGER_BOXES]
     centre, half = boxes.center[:, pick], boxes.half_extent[:, pick]  # (N, F, 3)
     # A unit lattice per box, scaled to each box (the boxes' sizes barely change with width).
     counts = np.maximum(np.ceil(2.0 * half[0] / spacing_m).astype(int) + 1, 2)  # (F, 3)

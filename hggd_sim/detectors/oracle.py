@@ -4,7 +4,7 @@ Privileged: it reads the live scene handed over by ``bind_scene`` (object meshes
 hulls, poses, ``active``), never the image. Per detect call:
 
 1. object-frame grasps of every active object, from
-   :func:`hggd_sim.grasp.antipodal.sample_antipodal_grasps` (collision-free against the
+   :func:`hggd_sim.grasp.mesh_antipodal.sample_antipodal_grasps` (collision-free against the
    object's own hulls, also fully open). They are sampled once per (mesh hash, hull hash,
    sampling settings, ``sample_seed``) and cached in memory and on disk
    (:mod:`hggd_sim.labels.object_grasps`), drawn from
@@ -16,7 +16,10 @@ hulls, poses, ``active``), never the image. Per detect call:
    ``candidates_per_object`` of each object kept;
 4. checked exactly against every active object's world hulls and the table, at the grasp
    width and fully open (the approach), by :func:`gripper_hull_collisions`;
-5. NMS (:data:`DETECTOR_NMS`), the best ``max_grasps`` returned with ``object_id`` set.
+5. the collision-free ones, with ``object_id`` set, are its raw grasps (``last_contact_m``
+   their contact widths); the policy's pipeline (``policies/oracle.toml``: the execution
+   region, the table, NMS and the best 50, no check against the observed cloud, as the
+   true scene's is exact) ranks them.
 
 Ranking: ``score = q + top_down_weight * cos(theta) + height_weight_per_m * h``, where q
 is the antipodal quality ``clip(1.1 - mu_min, 0, 1)`` (0.7..1 for the default friction
@@ -43,12 +46,12 @@ from hggd_sim.detectors.filters import (
     lift_to_clear_table,
 )
 from hggd_sim.errors import ConfigError
-from hggd_sim.grasp.antipodal import AntipodalConfig
-from hggd_sim.grasp.collision import gripper_hull_collisions
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
 from hggd_sim.grasp.hulls import HullSet
-from hggd_sim.grasp.nms import DETECTOR_NMS, NmsThresholds, grasp_nms
+from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
+from hggd_sim.grasp.nms import NmsThresholds, grasp_nms
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.labels.object_grasps import clear_object_grasp_cache, object_grasps  # noqa: F401
 from hggd_sim.render.observation import Observation
 
@@ -68,7 +71,6 @@ class OracleSettings:
         sampling: the per-object antipodal sampler.
         sample_seed: seed of the per-object sampling (with the object's content hash).
         candidates_per_object: best-ranked grasps per object checked against the scene.
-        max_grasps: grasps returned at most.
         top_down_weight: ranking weight of cos(approach angle from vertical).
         height_weight_per_m: ranking weight of the object's top height, per metre.
         limits: the execution filters.
@@ -77,7 +79,6 @@ class OracleSettings:
     sampling: AntipodalConfig = field(default_factory=AntipodalConfig)
     sample_seed: int = 0
     candidates_per_object: int = 200
-    max_grasps: int = 50
     top_down_weight: float = 0.5
     height_weight_per_m: float = 5.0
     limits: ExecutionLimits = field(default_factory=ExecutionLimits)
@@ -85,10 +86,8 @@ class OracleSettings:
     def validate(self) -> None:
         if self.candidates_per_object < 1:
             raise ConfigError("", "candidates_per_object", "must be at least 1")
-        if self.max_grasps < 1:
-            raise ConfigError("", "max_grasps", "must be at least 1")
-        if not 0.0 < self.sampling.max_width_m <= MAX_WIDTH_M:
-            raise ConfigError("", "sampling.max_width_m", f"must be in (0, {MAX_WIDTH_M}]")
+        if not 0.0 < self.sampling.max_width_m <= ROBOTIQ_2F85.max_width_m:
+            raise ConfigError("", "sampling.max_width_m", f"must be in (0, {ROBOTIQ_2F85.max_width_m}]")
 
 
 class OracleDetector:
@@ -102,6 +101,7 @@ class OracleDetector:
         self.settings = settings if settings is not None else OracleSettings()
         self.scene: Scene | None = None
         self.last_timings: dict[str, float] = {}
+        self.last_contact_m: np.ndarray | None = None
 
     def bind_scene(self, scene: Scene) -> None:
         """Use ``scene`` (live: its current poses and ``active`` flags) from now on."""
@@ -121,10 +121,11 @@ class OracleDetector:
             if len(found):
                 hulls = HullSet.from_vertices([h for i in active for h in scene.object_hulls_world(i)])
                 found = found[self._collision_free(found, hulls)]
-        with timer.stage("nms"):
-            result = grasp_nms(found.sorted(), DETECTOR_NMS)[: s.max_grasps]
+        found = found.sorted()
+        #: The contact widths of the last call's raw grasps (the pipeline's table check).
+        self.last_contact_m = np.maximum(found.width_m - s.sampling.width_margin_m, 0.0)
         self.last_timings = timer.timings
-        return result
+        return found
 
     def _candidates(self, scene: Scene, i: int, local: Grasps) -> Grasps | None:
         """The best ranked, executable placements of object i's grasps, or None."""
@@ -154,6 +155,6 @@ class OracleDetector:
             grasps.width_m[idx],
             hulls,
             table,
-            opening_m=MAX_WIDTH_M,
+            opening_m=ROBOTIQ_2F85.max_width_m,
         ).collision_free
         return free

@@ -8,10 +8,9 @@ uniform angle about it; a width uniform in [``min_width_m``, ``max_width_m``]; t
 ``U(0, max_depth_m)`` past the point along the approach; a uniform random score, so the
 rank is random too.
 
-It must not be cleverer than random: the cloud-collision filter
-(:func:`point_cloud_collisions`, fingers and approach corridor empty, fully open and at
-the width) is off by default (``collision_filter = false``), and nothing prefers top-down
-approaches, the table or quality. ``rng`` is its only source of randomness.
+It must not be cleverer than random: its policy (``policies/random.toml``) has no
+post-processing stage (``pipeline = []``), and nothing prefers top-down approaches, the
+table or quality. ``rng`` is its only source of randomness.
 """
 
 from __future__ import annotations
@@ -24,9 +23,8 @@ from hggd_sim.detectors.base import StageTimer
 from hggd_sim.detectors.cloud import CloudSettings, cropped_world_points
 from hggd_sim.detectors.filters import ExecutionLimits
 from hggd_sim.errors import ConfigError
-from hggd_sim.grasp.collision import FingerBoxSpec, point_cloud_collisions
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.render.observation import Observation
 
 
@@ -35,10 +33,9 @@ class RandomSettings:
     """Settings of the ``random`` detector (see the module docstring).
 
     Attributes:
-        n_grasps: grasps drawn per call (fewer are returned with the filter on).
+        n_grasps: grasps drawn per call.
         min_width_m, max_width_m: the width range, metres (within (0, 0.085]).
         max_depth_m: the centre lies up to this far past the surface point, metres.
-        collision_filter: drop grasps that hit the observed cloud (off: the floor).
         cloud: the crop, by default the workspace polygon itself (voxel and normal settings
             are unused).
         limits: only the workspace polygon and table height are used, for the crop.
@@ -46,17 +43,18 @@ class RandomSettings:
 
     n_grasps: int = 50
     min_width_m: float = 0.03
-    max_width_m: float = MAX_WIDTH_M
+    max_width_m: float = ROBOTIQ_2F85.max_width_m
     max_depth_m: float = 0.02
-    collision_filter: bool = False
     cloud: CloudSettings = field(default_factory=lambda: CloudSettings(crop_margin_m=0.0))
     limits: ExecutionLimits = field(default_factory=ExecutionLimits)
 
     def validate(self) -> None:
         if self.n_grasps < 1:
             raise ConfigError("", "n_grasps", "must be at least 1")
-        if not 0.0 < self.min_width_m <= self.max_width_m <= MAX_WIDTH_M:
-            raise ConfigError("", "max_width_m", f"need 0 < min_width_m <= max_width_m <= {MAX_WIDTH_M}")
+        if not 0.0 < self.min_width_m <= self.max_width_m <= ROBOTIQ_2F85.max_width_m:
+            raise ConfigError(
+                "", "max_width_m", f"need 0 < min_width_m <= max_width_m <= {ROBOTIQ_2F85.max_width_m}"
+            )
         if self.max_depth_m < 0.0:
             raise ConfigError("", "max_depth_m", "must be >= 0")
 
@@ -104,11 +102,5 @@ class RandomDetector:
             T[:, 3, 3] = 1.0
             width = rng.uniform(s.min_width_m, s.max_width_m, n)
             grasps = Grasps(T, width, rng.uniform(0.0, 1.0, n))
-        if s.collision_filter:
-            with timer.stage("collision"):
-                spec = FingerBoxSpec.for_2f85()
-                free = point_cloud_collisions(T, width, points, spec).collision_free
-                free &= point_cloud_collisions(T, MAX_WIDTH_M, points, spec).collision_free
-                grasps = grasps[free]
         self.last_timings = timer.timings
         return grasps.sorted()

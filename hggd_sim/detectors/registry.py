@@ -11,6 +11,9 @@ A policy file::
     [settings.limits]                  # nested dataclasses are nested tables
     max_approach_deg = 60.0
 
+    [[pipeline]]                       # optional: the post-processing stages, in order
+    stage = "execution_region"         # (hggd_sim.postprocess; default DEFAULT_STAGES)
+
 The detector class is imported when the policy is loaded (so its settings are validated
 then, and a wrong field is a :class:`ConfigError` naming the file and ``settings.<field>``),
 never when this module is: registered classes are ``"module:Class"`` strings, so a
@@ -18,6 +21,10 @@ torch-based detector costs nothing until a policy names it. A user's own class n
 change to the library: name it as ``"module:Class"`` (importable from ``sys.path``); it
 must satisfy :class:`hggd_sim.detectors.base.Detector` and, to take settings, declare
 them as a frozen dataclass in a ``Settings`` class attribute (see that module).
+
+A detector returns its raw grasps; :func:`make_detector` wraps it with its policy's
+post-processing pipeline (:mod:`hggd_sim.postprocess`), the same default one for every
+detector whose policy lists no ``[[pipeline]]``.
 """
 
 from __future__ import annotations
@@ -30,9 +37,10 @@ from pathlib import Path
 from typing import Any
 
 from hggd_sim.config import from_table, read_toml, spec_path, to_table
-from hggd_sim.detectors.base import Detector
 from hggd_sim.errors import ConfigError
 from hggd_sim.paths import POLICIES_DIR
+from hggd_sim.postprocess.pipeline import Pipeline, default_pipeline, pipeline_from_table
+from hggd_sim.postprocess.wrapped_detector import PostProcessedDetector
 
 #: Registered detectors: name -> "module:Class", imported only when used.
 DETECTORS: dict[str, str] = {
@@ -54,6 +62,7 @@ class PolicySpec:
         settings: an instance of the detector's ``Settings`` dataclass (None if it has none).
         description: one line for reports.
         source: the file it was loaded from ("" when built in code).
+        pipeline: the post-processing stages its detector's raw grasps go through.
     """
 
     name: str
@@ -61,6 +70,7 @@ class PolicySpec:
     settings: Any = None
     description: str = ""
     source: str = ""
+    pipeline: Pipeline = field(default_factory=default_pipeline)
 
 
 @dataclass(frozen=True)
@@ -115,7 +125,10 @@ def detector_class(ref: str, source: str = "<policy>") -> type:
 
 
 def policy_from_table(table: dict[str, Any], source: str, default_name: str = "") -> PolicySpec:
-    """A policy from a parsed TOML table; the detector is imported and its settings validated."""
+    """A policy from a parsed TOML table; the detector is imported, its settings and pipeline
+    validated."""
+    pipeline = pipeline_from_table(table, source)
+    table = {k: v for k, v in table.items() if k not in ("pipeline", "pipeline_cloud")}
     spec = from_table(_PolicyFile, table, source)
     if not spec.detector:
         raise ConfigError(source, "detector", f"missing; registered: {', '.join(available_detectors())}")
@@ -130,7 +143,7 @@ def policy_from_table(table: dict[str, Any], source: str, default_name: str = ""
     else:
         settings = from_table(settings_cls, spec.settings, source, prefix="settings.")
     name = spec.name or default_name or cls.name
-    return PolicySpec(name, spec.detector, settings, spec.description, source)
+    return PolicySpec(name, spec.detector, settings, spec.description, source, pipeline)
 
 
 def load_policy(name_or_path: str | Path) -> PolicySpec:
@@ -139,18 +152,24 @@ def load_policy(name_or_path: str | Path) -> PolicySpec:
     return policy_from_table(read_toml(path), str(path), default_name=path.stem)
 
 
-def make_detector(policy: PolicySpec) -> Detector:
-    """A new detector instance for ``policy``."""
+def make_detector(policy: PolicySpec) -> PostProcessedDetector:
+    """A new detector instance for ``policy``, followed by the policy's pipeline."""
     cls = detector_class(policy.detector, policy.source or policy.name)
     if getattr(cls, "Settings", None) is None:
-        return cls()
-    settings = policy.settings if policy.settings is not None else cls.Settings()
-    return cls(settings)
+        detector = cls()
+    else:
+        detector = cls(policy.settings if policy.settings is not None else cls.Settings())
+    return PostProcessedDetector(detector, policy.pipeline)
 
 
 def with_settings(policy: PolicySpec, **changes: Any) -> PolicySpec:
     """The same policy with some top-level settings fields replaced (e.g. in tests and sweeps)."""
     return replace(policy, settings=replace(policy.settings, **changes))
+
+
+#: Fields :func:`policy_settings_dict` added after runs had been made without them; such a run
+#: resumes compared without them (:func:`hggd_sim.protocol.run.run_config`).
+LATER_POLICY_FIELDS = ("checkpoint_sha256",)
 
 
 def policy_settings_dict(policy: PolicySpec) -> dict[str, Any]:
@@ -169,6 +188,7 @@ def policy_settings_dict(policy: PolicySpec) -> dict[str, Any]:
         "detector_class": DETECTORS.get(policy.detector, policy.detector),
         "description": policy.description,
         "settings": settings,
+        **policy.pipeline.to_table(),
     }
     checkpoint_path = getattr(policy.settings, "checkpoint_path", None)
     if callable(checkpoint_path):

@@ -43,8 +43,7 @@ import numpy as np
 
 from hggd_sim.config import from_table
 from hggd_sim.errors import ConfigError, SceneError
-from hggd_sim.grasp.gripper import EARLIER_GEOMETRY
-from hggd_sim.grasp.gripper import GEOMETRY_DIGEST as GRIPPER_DIGEST
+from hggd_sim.grasp.robotiq_2f85 import EARLIER_GEOMETRY, ROBOTIQ_2F85
 from hggd_sim.labels.scene_labels import SceneLabelConfig, scene_labels
 from hggd_sim.labels.view_labels import ViewLabelConfig, view_labels, write_view_labels
 from hggd_sim.labels.views import ViewSampler, set_camera_pose
@@ -54,8 +53,8 @@ from hggd_sim.workers import exit_with_parent
 TEST_OBJECTS = "ycb-test"
 LAYOUTS = ("pile", "packed")
 DONE = "done.json"
-#: The hulls of scenes whose ``scene.json`` does not record them: the defaults until
-#: 2026-12-15, when they bulged up to 10 mm beyond the meshes (see DecompositionParams).
+#: The hulls of scenes whose ``scene.json`` does not record them: the earlier defaults,
+#: which stand up to 10 mm beyond the meshes (see DecompositionParams).
 UNRECORDED_DECOMPOSITION = EARLIER_DEFAULTS
 
 
@@ -197,7 +196,7 @@ def generate_scene(spec: DatasetSpec, k: int, out: Path) -> dict:
         dataset_seed=spec.seed,
         objects_spec=spec.objects,
         decomposition=asdict(task.scene.decomposition),
-        gripper=GRIPPER_DIGEST,
+        gripper=ROBOTIQ_2F85.digest,
         n_scene_labels=len(labels),
         view_labels=view_counts,
     )
@@ -295,11 +294,11 @@ def _check_same_gripper(out: Path, spec: DatasetSpec) -> None:
         if not (is_done(path.parent) and path.is_file()):
             continue
         stored = json.loads(path.read_text()).get("gripper", UNRECORDED_GRIPPER)
-        if stored != GRIPPER_DIGEST:
+        if stored != ROBOTIQ_2F85.digest:
             raise ConfigError(
                 str(path),
                 "gripper",
-                f"labelled with gripper model {stored!r}, this version has {GRIPPER_DIGEST!r}; "
+                f"labelled with gripper model {stored!r}, this version has {ROBOTIQ_2F85.digest!r}; "
                 "a dataset resumes only with the same gripper boxes: use another --out folder",
             )
 

@@ -23,9 +23,9 @@ import mujoco
 import numpy as np
 
 from hggd_sim.errors import HggdSimError
-from hggd_sim.grasp.gripper import GEOMETRY_DIGEST as GRIPPER_DIGEST
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.labels.dataset import UNRECORDED_GRIPPER, recorded_decomposition, scene_dirs, scene_task
-from hggd_sim.labels.metrics import (
+from hggd_sim.labels.offline_metrics import (
     OfflineMetrics,
     PredictionJudgement,
     SceneGeometry,
@@ -70,7 +70,7 @@ class OfflineReport:
     data: str = ""
     split: str = ""
     seed: int = 0
-    labels_gripper: str = GRIPPER_DIGEST
+    labels_gripper: str = ROBOTIQ_2F85.digest
 
     def to_json(self) -> dict:
         """``cr``, ``cfr``, ``as``, ``n_labels``, ``n_predictions``, ``views``, ``curves`` (a list
@@ -80,7 +80,7 @@ class OfflineReport:
         out["curves"] = [{"k": k, **m.to_json()} for k, m in zip(self.ks, self.curves, strict=True)]
         out.update(policy=self.policy, privileged=self.privileged, data=self.data, split=self.split)
         out["seed"] = self.seed
-        out.update(gripper=GRIPPER_DIGEST, labels_gripper=self.labels_gripper)
+        out.update(gripper=ROBOTIQ_2F85.digest, labels_gripper=self.labels_gripper)
         return out
 
 

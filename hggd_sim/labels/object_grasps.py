@@ -1,6 +1,6 @@
 """Dense object-level antipodal grasps, cached on disk per object.
 
-Each object's grasps come from :func:`hggd_sim.grasp.antipodal.sample_antipodal_grasps`
+Each object's grasps come from :func:`hggd_sim.grasp.mesh_antipodal.sample_antipodal_grasps`
 in the object's own frame (collision-free against its own hulls, at the grasp width and
 fully open), scored by the force-closure quality ``clip(1.1 - mu_min, 0, 1)``, best first.
 The sampler is seeded from ``SeedSequence([sample_seed, <mesh hash>])``, so the result is
@@ -8,7 +8,7 @@ a function of (mesh, hulls, config, seed) alone and a cache hit equals a miss.
 
 Cache entries live under ``<cache_root()>/object_grasps/`` (or an explicit folder), named
 ``<mesh hash[:16]>-<key>.npz`` where ``key`` hashes the hulls, every sampling parameter, the
-seed and the gripper geometry (:data:`hggd_sim.grasp.gripper.GEOMETRY_DIGEST`), so a stale
+seed and the gripper geometry (:attr:`~hggd_sim.grasp.gripper.GripperModel.digest`), so a stale
 entry is never used. An entry holds
 
 * ``T_object_grasp``: (N, 4, 4) float32, grasp frames in the object frame, metres
@@ -32,10 +32,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hggd_sim.atomic import atomic_savez
-from hggd_sim.grasp.antipodal import SAMPLER_VERSION, AntipodalConfig, sample_antipodal_grasps
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import GEOMETRY_DIGEST as GRIPPER_DIGEST
 from hggd_sim.grasp.hulls import HullSet
+from hggd_sim.grasp.mesh_antipodal import SAMPLER_VERSION, AntipodalConfig, sample_antipodal_grasps
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.objects.prepare import grid_units, snap_to_grid
 from hggd_sim.paths import cache_root
 
 if TYPE_CHECKING:
@@ -49,10 +50,13 @@ _MEMORY_LIMIT = 512
 
 
 def hulls_digest(obj: SimObject) -> str:
-    """sha256 of the object's hull vertices (float64), in order."""
+    """sha256 of the object's hull vertices, in order, in units of the mesh grid (int64,
+    :data:`hggd_sim.objects.prepare.GRID_M`): last-bit differences between CPUs (a flat
+    hull is thickened along an SVD axis) leave it unchanged."""
     h = hashlib.sha256()
     for hull in obj.hulls:
-        h.update(np.ascontiguousarray(hull, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(grid_units(snap_to_grid(hull))).tobytes())
+        h.update(b"|")
     return h.hexdigest()
 
 
@@ -64,7 +68,7 @@ def entry_name(obj: SimObject, config: AntipodalConfig, sample_seed: int) -> str
         "config": asdict(config),
         "seed": int(sample_seed),
         "sampler": SAMPLER_VERSION,
-        "gripper": GRIPPER_DIGEST,
+        "gripper": ROBOTIQ_2F85.digest,
     }
     blob = json.dumps(key, sort_keys=True).encode()
     return f"{obj.mesh.content_hash[:16]}-{hashlib.sha256(blob).hexdigest()[:12]}.npz"

@@ -16,12 +16,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hggd_sim.grasp.antipodal import AntipodalConfig
-from hggd_sim.grasp.collision import gripper_hull_collisions
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
 from hggd_sim.grasp.hulls import HullSet
+from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
 from hggd_sim.grasp.nms import LABEL_NMS, NmsThresholds, grasp_nms
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.labels.object_grasps import object_grasps
 from hggd_sim.scene import names
 
@@ -61,7 +61,7 @@ def collision_free_mask(grasps: Grasps, hulls: HullSet, table_top_z: float = nam
     free = gripper_hull_collisions(T, width, hulls, table_top_z).collision_free
     idx = np.flatnonzero(free)
     free[idx] = gripper_hull_collisions(
-        T[idx], width[idx], hulls, table_top_z, opening_m=MAX_WIDTH_M
+        T[idx], width[idx], hulls, table_top_z, opening_m=ROBOTIQ_2F85.max_width_m
     ).collision_free
     return free
 

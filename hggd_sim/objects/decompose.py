@@ -5,6 +5,12 @@ Cache entries are ``<root>/<hash[:16]>-<params_key>.npz`` holding the hull verti
 user cache first and then the decompositions committed under ``assets/``; writes go to
 the user cache (or an explicit root). Because the key covers the content and every
 parameter, a stale entry is never used.
+
+CoACD runs in a child process (:mod:`hggd_sim.objects.coacd_process`), so a mesh on which
+it crashes or hangs fails alone. Such a failure is remembered beside the hull entries, in
+``<hash[:16]>-<params_key>.failed.json`` (:func:`remember_failure`), so that a resumed run
+skips the mesh at once; other parameters, a newer CoACD or, after a timeout, a longer limit
+try it afresh. A cache hit never starts a child.
 """
 
 from __future__ import annotations
@@ -12,19 +18,18 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import multiprocessing
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from hggd_sim.atomic import atomic_savez
+from hggd_sim.atomic import atomic_savez, atomic_write_json
 from hggd_sim.errors import HggdSimError, MeshError
-from hggd_sim.objects.prepare import PreparedMesh, prepare_source
-from hggd_sim.objects.source import ObjectSource
+from hggd_sim.objects import coacd_process
+from hggd_sim.objects.coacd_process import DEFAULT_TIMEOUT_S, DecompositionFailed, Failure, coacd_version
+from hggd_sim.objects.prepare import PreparedMesh
 from hggd_sim.paths import BUNDLED_DECOMPOSITIONS, cache_root
 
 log = logging.getLogger(__name__)
@@ -67,8 +72,8 @@ class DecompositionParams:
         return hashlib.sha256(blob).hexdigest()[:10]
 
 
-#: The defaults until 2026-12-15 (their hulls bulged up to 10 mm beyond the meshes): what
-#: datasets that do not record their hulls were made with, and the benchmark's "before".
+#: The earlier defaults, whose hulls stand up to 10 mm beyond the meshes: what datasets that
+#: do not record their hulls were made with, and the decomposition benchmark's "before".
 EARLIER_DEFAULTS = DecompositionParams(threshold=0.08, max_convex_hull=16, preprocess_mode="auto")
 
 
@@ -127,25 +132,35 @@ def solid_hulls(hulls: Sequence[np.ndarray]) -> list[np.ndarray]:
     return [h for h in (solid_hull(p) for p in hulls) if h is not None]
 
 
-def run_coacd(mesh: PreparedMesh, params: DecompositionParams) -> list[np.ndarray]:
-    """Decompose with CoACD (slow: seconds to a minute per object). Returns hull vertices."""
-    import coacd
+def run_coacd(
+    mesh: PreparedMesh,
+    params: DecompositionParams,
+    timeout_s: float = DEFAULT_TIMEOUT_S,
+    worker: str | None = None,
+) -> list[np.ndarray]:
+    """Decompose with CoACD in a child process (slow: seconds to minutes per object).
 
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(
-        coacd.Mesh(mesh.vertices, mesh.faces),
-        threshold=params.threshold,
-        max_convex_hull=params.max_convex_hull,
-        mcts_iterations=params.mcts_iterations,
-        preprocess_resolution=params.preprocess_resolution,
-        decimate=params.decimate,
-        max_ch_vertex=params.max_ch_vertex,
-        seed=params.seed,
-        preprocess_mode=params.preprocess_mode,
-    )
-    hulls = solid_hulls([np.asarray(v, dtype=np.float64) for v, _ in parts if len(v) >= 4])
+    Returns the solid hulls (:func:`solid_hulls`), (V_k, 3) float64 each. Raises
+    DecompositionFailed if the child crashes, runs past ``timeout_s`` seconds or CoACD
+    yields no usable part. ``worker`` is the ``"module:function"`` the child runs, by default
+    ``coacd_process.COACD_WORKER`` (read at call time).
+    """
+    kwargs = {
+        "threshold": params.threshold,
+        "max_convex_hull": params.max_convex_hull,
+        "mcts_iterations": params.mcts_iterations,
+        "preprocess_resolution": params.preprocess_resolution,
+        "decimate": params.decimate,
+        "max_ch_vertex": params.max_ch_vertex,
+        "seed": params.seed,
+        "preprocess_mode": params.preprocess_mode,
+    }
+    worker = worker or coacd_process.COACD_WORKER
+    parts = coacd_process.run_isolated(mesh.vertices, mesh.faces, mesh.name, kwargs, timeout_s, worker)
+    hulls = solid_hulls(parts)
     if not hulls:
-        raise MeshError(mesh.name, "CoACD returned no convex part")
+        failure = Failure("error", "CoACD returned no convex part", timeout_s, None, coacd_version())
+        raise DecompositionFailed(mesh.name, failure)
     return hulls
 
 
@@ -155,20 +170,95 @@ def store(mesh: PreparedMesh, params: DecompositionParams, hulls: list[np.ndarra
     return atomic_savez(root / _entry_name(mesh, params), **hull_arrays)
 
 
-def decompose(
-    mesh: PreparedMesh, params: DecompositionParams, cache_dir: Path | None = None
-) -> list[np.ndarray]:
-    """Hulls from the cache, or from CoACD (then stored in ``cache_dir`` or the user cache).
+#: The suffix of a failure marker, which replaces the ``.npz`` of its mesh's hull entry.
+FAILURE_SUFFIX = ".failed.json"
 
+
+def _marker_name(mesh: PreparedMesh, params: DecompositionParams) -> str:
+    return _entry_name(mesh, params).removesuffix(".npz") + FAILURE_SUFFIX
+
+
+def remember_failure(mesh: PreparedMesh, params: DecompositionParams, failure: Failure, root: Path) -> Path:
+    """Write the failure marker of (mesh, params) atomically; its path."""
+    payload = {
+        "mesh": mesh.name,
+        "set": mesh.set_name,
+        "content_hash": mesh.content_hash,
+        "params": asdict(params),
+        **failure.to_json(),
+    }
+    return atomic_write_json(Path(root) / _marker_name(mesh, params), payload)
+
+
+def remembered_failure(
+    mesh: PreparedMesh, params: DecompositionParams, roots: Sequence[Path] | None = None
+) -> tuple[Path, Failure] | None:
+    """The marker of an earlier failure of (mesh, params) in ``roots``, and its failure; None if
+    there is none. A marker that is unreadable or written for another mesh is ignored."""
+    name = _marker_name(mesh, params)
+    for root in roots if roots is not None else _default_roots():
+        path = Path(root) / name
+        if not path.is_file():
+            continue
+        try:
+            payload = json.loads(path.read_text())
+            failure = Failure.from_json(payload, str(path))
+        except (OSError, ValueError, HggdSimError) as exc:
+            log.warning("ignoring unreadable failure marker %s (%s)", path, exc)
+            continue
+        if payload.get("content_hash") == mesh.content_hash and payload.get("params") == asdict(params):
+            return path, failure
+    return None
+
+
+def _default_roots() -> tuple[Path, Path]:
+    return cache_root() / "decompositions", BUNDLED_DECOMPOSITIONS
+
+
+def cached_or_decomposed(
+    mesh: PreparedMesh,
+    params: DecompositionParams,
+    root: Path,
+    roots: Sequence[Path] | None,
+    timeout_s: float,
+    worker: str | None,
+) -> tuple[list[np.ndarray], bool]:
+    """The hulls of ``mesh`` from ``roots`` (default: user cache, then the committed ones) or
+    from CoACD, stored in ``root``; and whether CoACD ran. A remembered failure that still
+    holds is raised without starting a child; a new one is remembered in ``root``."""
+    hulls = lookup(mesh, params, roots)
+    if hulls is not None:
+        return hulls, False
+    remembered = remembered_failure(mesh, params, roots)
+    if remembered is not None and remembered[1].holds_for(timeout_s):
+        raise DecompositionFailed(mesh.name, remembered[1], remembered[0])
+    try:
+        hulls = run_coacd(mesh, params, timeout_s, worker)
+    except DecompositionFailed as exc:
+        marker = remember_failure(mesh, params, exc.failure, root)
+        raise DecompositionFailed(mesh.name, exc.failure, marker) from None
+    store(mesh, params, hulls, root)
+    (root / _marker_name(mesh, params)).unlink(missing_ok=True)
+    return _read(root / _entry_name(mesh, params)) or hulls, True
+
+
+def decompose(
+    mesh: PreparedMesh,
+    params: DecompositionParams,
+    cache_dir: Path | None = None,
+    timeout_s: float = DEFAULT_TIMEOUT_S,
+    worker: str | None = None,
+) -> list[np.ndarray]:
+    """Hulls from the cache, or from CoACD in a child process (then stored in ``cache_dir`` or
+    the user cache), (V_k, 3) float64 each.
+
+    Raises DecompositionFailed (a MeshError, which a batch skips) when CoACD crashes, runs
+    past ``timeout_s`` seconds or fails, now or in an earlier call that left a marker.
     Cached hulls pass :func:`solid_hulls` too, so an entry written before flat hulls were
     thickened still builds a scene."""
     root = Path(cache_dir) if cache_dir is not None else cache_root() / "decompositions"
     roots = [root] if cache_dir is not None else None
-    hulls = lookup(mesh, params, roots)
-    if hulls is None:  # run_coacd returns solid hulls already
-        hulls = run_coacd(mesh, params)
-        store(mesh, params, hulls, root)
-        return _read(root / _entry_name(mesh, params)) or hulls
+    hulls, _ = cached_or_decomposed(mesh, params, root, roots, timeout_s, worker)
     hulls = solid_hulls(hulls)
     if not hulls:
         raise MeshError(mesh.name, "every cached convex part is degenerate (flat or a line)")
@@ -247,60 +337,3 @@ def _outer_hull_points(hulls: Sequence[np.ndarray], samples: int, seed: int):
                 inside |= (points @ eq[:, :3].T + eq[:, 3] < -1e-6).all(axis=1)
         outer.append(points[~inside])
     return np.concatenate(outer), parts
-
-
-def _build_one(source: ObjectSource, params: DecompositionParams, root: Path) -> tuple[str, int, bool]:
-    mesh = prepare_source(source)
-    cached = lookup(mesh, params, [root, BUNDLED_DECOMPOSITIONS])
-    if cached is not None:
-        return source.name, len(cached), False
-    hulls = run_coacd(mesh, params)
-    store(mesh, params, hulls, root)
-    return source.name, len(hulls), True
-
-
-@dataclass(frozen=True)
-class BuildReport:
-    built: list[str]
-    cached: list[str]
-    failed: dict[str, str]
-
-
-def build_cache(
-    sources: Sequence[ObjectSource],
-    params: DecompositionParams,
-    cache_dir: Path | None = None,
-    workers: int = 2,
-    progress: bool = True,
-) -> BuildReport:
-    """Decompose every source not yet cached, in parallel, with a progress bar.
-
-    A bad mesh is reported in ``failed`` with its error and never stops the batch.
-    """
-    from tqdm import tqdm
-
-    root = Path(cache_dir) if cache_dir is not None else cache_root() / "decompositions"
-    built, cached, failed = [], [], {}
-    bar = tqdm(total=len(sources), desc="decomposing", unit="obj", disable=not progress)
-
-    def record(source: ObjectSource, outcome) -> None:
-        try:
-            _, _, fresh = outcome()
-            (built if fresh else cached).append(source.name)
-        except HggdSimError as exc:
-            failed[source.name] = str(exc)
-            log.warning("skipping %s: %s", source.label, exc)
-        bar.update(1)
-
-    if workers <= 1:
-        for s in sources:
-            record(s, lambda s=s: _build_one(s, params, root))
-    else:
-        # CoACD's OpenMP threads do not survive a fork: start workers fresh.
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {pool.submit(_build_one, s, params, root): s for s in sources}
-            for future in as_completed(futures):
-                record(futures[future], future.result)
-    bar.close()
-    return BuildReport(sorted(built), sorted(cached), dict(sorted(failed.items())))

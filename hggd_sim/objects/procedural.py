@@ -12,6 +12,12 @@ Two families:
 
 Shape ``i`` of seed ``s`` is generated from ``SeedSequence([s, i])`` (and the family)
 alone, so a set is stable however many are asked.
+
+A shape is the same prepared mesh on every CPU: numpy's CPU-specific SIMD code changes the
+last bits of ``power`` and ``arccos`` here, which :func:`hggd_sim.objects.prepare.prepare_mesh`
+removes by snapping to its grid. So no maker may branch on such bits: no point is kept or
+dropped by comparing values that are equal in exact arithmetic
+(``tests/test_objects_procedural_portable.py`` perturbs them).
 """
 
 from __future__ import annotations
@@ -56,8 +62,8 @@ def _superquadric(rng: np.random.Generator) -> trimesh.Trimesh:
     e1, e2 = rng.uniform(0.3, 1.6, size=2)
     sphere = trimesh.creation.uv_sphere(radius=1.0, count=[24, 24])
     d = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True)
-    xy = (np.abs(d[:, 0] / a) ** (2 / e2) + np.abs(d[:, 1] / b) ** (2 / e2)) ** (e2 / e1)
-    r = (xy + np.abs(d[:, 2] / c) ** (2 / e1)) ** (-e1 / 2)
+    xy = np.power(np.power(np.abs(d[:, 0] / a), 2 / e2) + np.power(np.abs(d[:, 1] / b), 2 / e2), e2 / e1)
+    r = np.power(xy + np.power(np.abs(d[:, 2] / c), 2 / e1), -e1 / 2)
     return trimesh.Trimesh(d * r[:, None], sphere.faces, process=True)
 
 
@@ -89,7 +95,12 @@ def _mug(rng: np.random.Generator) -> trimesh.Trimesh:
 
 
 def _bowl(rng: np.random.Generator) -> trimesh.Trimesh:
-    """A spherical-cap shell, shallow enough that its rim is a graspable wall."""
+    """A spherical-cap shell, shallow enough that its rim is a graspable wall.
+
+    Both arcs end at the rim height ``depth`` (the inner sphere reaches it, as depth > wall),
+    so the flat rim runs from the outer arc's end to the inner arc's. No point is chosen by
+    comparing heights that are equal in exact arithmetic: such a test is decided by the last
+    bit of ``arccos``, which differs between CPUs."""
     outer, wall = rng.uniform(0.045, 0.07), rng.uniform(0.005, 0.008)
     depth = rng.uniform(0.035, 0.05)
     ang = np.linspace(np.arccos((outer - depth) / outer), 0.0, 12)
@@ -98,7 +109,6 @@ def _bowl(rng: np.random.Generator) -> trimesh.Trimesh:
     ang_in = np.linspace(0.0, np.arccos(np.clip((outer - depth) / inner, -1, 1)), 12)
     inn = np.stack([inner * np.sin(ang_in), outer - inner * np.cos(ang_in)], 1)
     z_top = out[-1, 1]
-    inn = inn[inn[:, 1] <= z_top]
     profile = np.vstack([[0, 0], out[1:], [inn[-1, 0], z_top], inn[::-1][:-1], [0, inn[0, 1]]])
     return _revolve(profile)
 

@@ -1,16 +1,18 @@
 """Why a run's attempts on one object failed: replay its episodes and judge each attempt.
 
 ``hggd-sim diagnose RUN --object NAME`` replays, exactly, every finished episode of the run
-in which the policy attempted the object (the run's task, policy and seed, and torch on the
-thread count its ``config.json`` records), checks that each replayed grasp is the stored
-one, and for each attempt on the object judges, in the state the detector saw:
+in which the policy attempted the object (the run's task, seed and policy, its detector
+followed by the stored post-processing pipeline, and torch on the thread count its
+``config.json`` records), checks that each replayed grasp is the stored one, and for each
+attempt on the object judges, in the state the detector saw:
 
 - ``up``: the world's up direction in the object's frame, i.e. which side it rests on;
 - ``labels``: the object's collision-free grasp labels in that state (the dataset's scene
   labels: :func:`hggd_sim.labels.scene_labels.scene_labels`);
-- ``candidates``: how many of those labels the detector's grasps before its post-processing
-  cover (HGGD's ``last_candidates``; None for a detector without them), and ``returned``:
-  how many its returned grasps cover (the offline metrics' cover test, 2 cm / 0.1);
+- ``candidates``: how many of those labels the detector's raw grasps, before the pipeline,
+  cover (:attr:`~hggd_sim.postprocess.wrapped_detector.PostProcessedDetector.last_raw`),
+  and ``returned``: how many the pipeline's grasps cover (the offline metrics' cover test,
+  2 cm / 0.1);
 - ``quality`` and ``free``: the judge's force-closure quality of the executed grasp on the
   true mesh and whether it is free of the true hulls and the table (the offline metrics').
 
@@ -30,9 +32,9 @@ import mujoco
 import numpy as np
 
 from hggd_sim.config import lookup_dotted
-from hggd_sim.errors import HggdSimError
+from hggd_sim.errors import ConfigError, HggdSimError
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.gripper import MAX_WIDTH_M
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp
 from hggd_sim.protocol.store import CONFIG_FILE, RunDirectoryError, config_differences, read_finished
 
@@ -50,8 +52,7 @@ class AttemptDiagnosis:
         outcome: its outcome as stored.
         up_in_object: (3,) the world's up direction in the object's frame.
         labels: the object's collision-free grasp labels in that state.
-        candidates_covering: labels covered by the detector's grasps before post-processing
-            (None: the detector does not expose them).
+        candidates_covering: labels covered by the detector's raw grasps, before the pipeline.
         returned_covering: labels covered by the detector's returned grasps.
         quality: the judge's force-closure quality of the executed grasp in [0, 1] (None: no
             grasp was executed).
@@ -65,7 +66,7 @@ class AttemptDiagnosis:
     outcome: str
     up_in_object: tuple[float, float, float]
     labels: int
-    candidates_covering: int | None
+    candidates_covering: int
     returned_covering: int
     quality: float | None
     free: bool | None
@@ -78,7 +79,7 @@ class _Seen:
 
     up: np.ndarray
     labels: Grasps
-    candidates: Grasps | None
+    candidates: Grasps
     returned: Grasps
     quality: np.ndarray
     free: np.ndarray
@@ -99,9 +100,9 @@ def diagnose(
             (the replay would be another run), or no finished episode attempted the object.
     """
     from hggd_sim.config import from_table
-    from hggd_sim.detectors.registry import make_detector, policy_from_table
+    from hggd_sim.detectors.registry import LATER_POLICY_FIELDS, make_detector, policy_from_table
     from hggd_sim.protocol.episode import EpisodeSetup, run_episode
-    from hggd_sim.protocol.runner import run_config
+    from hggd_sim.protocol.run import run_config
     from hggd_sim.scene.generate import ObjectPool
     from hggd_sim.task import TaskSpec
 
@@ -118,10 +119,18 @@ def diagnose(
     # The task and policy are rebuilt from the settings the run stored, not looked up by name.
     source = str(Path(run_dir) / CONFIG_FILE)
     task_table = {k: v for k, v in config.task_settings.items() if k != "gripper"}
-    task = from_table(TaskSpec, task_table, source)
-    stored_policy = config.policy_settings
-    keys = [k for k in ("name", "detector", "description", "settings") if k in stored_policy]
-    policy = policy_from_table({k: stored_policy[k] for k in keys}, source)
+    # Every stored policy field but those derived from the others: the settings and the
+    # pipeline with its cloud, so the replay runs the same stages as the run did.
+    derived = ("detector_class", *LATER_POLICY_FIELDS)
+    policy_table = {k: v for k, v in config.policy_settings.items() if k not in derived}
+    try:
+        task = from_table(TaskSpec, task_table, source)
+        policy = policy_from_table(policy_table, source)
+    except ConfigError as e:
+        raise DiagnosisError(
+            f"{run_dir}: the run's stored task or policy no longer loads ({e}), so a replay would be "
+            "another run"
+        ) from None
     threads = torch_threads or int(config.environment.get("torch_threads", 0))
     now = run_config(task, policy, config.seed, worker_threads=threads or None)
     # The environment may differ (another machine): a replay that then diverges is flagged.
@@ -149,8 +158,7 @@ def diagnose(
         def inspect(scene, obs, grasps, seen=seen, wanted=wanted):
             present = [scene.objects[i].name for i in scene.active_indices()]
             judge = len(seen) in wanted and object_name in present
-            candidates = getattr(detector, "last_candidates", None)
-            seen.append(_judge(scene, grasps, candidates, object_name) if judge else None)
+            seen.append(_judge(scene, grasps, detector.last_raw, object_name) if judge else None)
 
         run_episode(setup, episode, stored[0].episode_seed, replayed.append, inspect=inspect)
         for row, again, state in zip(stored, replayed, seen, strict=False):
@@ -159,9 +167,9 @@ def diagnose(
     return out
 
 
-def _judge(scene, returned: Grasps, candidates: Grasps | None, object_name: str) -> _Seen:
+def _judge(scene, returned: Grasps, candidates: Grasps, object_name: str) -> _Seen:
     """Labels, cover counts and the judge's verdicts, on a copy of the scene's state."""
-    from hggd_sim.labels.metrics import SceneGeometry, antipodal_quality, collision_free
+    from hggd_sim.labels.offline_metrics import SceneGeometry, antipodal_quality, collision_free
     from hggd_sim.labels.scene_labels import scene_labels
 
     threads = _torch_threads()
@@ -180,15 +188,15 @@ def _judge(scene, returned: Grasps, candidates: Grasps | None, object_name: str)
 
 
 def _diagnosis(row: AttemptRecord, again: AttemptRecord, seen: _Seen) -> AttemptDiagnosis:
-    from hggd_sim.labels.metrics import first_cover_rank
+    from hggd_sim.labels.offline_metrics import first_cover_rank
 
-    def covered(grasps: Grasps | None) -> int | None:
-        if grasps is None:
-            return None
+    def covered(grasps: Grasps) -> int:
         if len(seen.labels) == 0 or len(grasps) == 0:
             return 0
         # Candidates wider than the gripper cover as the clipped grasp the filters would keep.
-        clipped = Grasps(grasps.T_world_grasp, np.minimum(grasps.width_m, MAX_WIDTH_M), grasps.score)
+        clipped = Grasps(
+            grasps.T_world_grasp, np.minimum(grasps.width_m, ROBOTIQ_2F85.max_width_m), grasps.score
+        )
         return int(np.sum(first_cover_rank(seen.labels, clipped) < len(grasps)))
 
     quality = free = None
@@ -226,21 +234,18 @@ def format_diagnosis(rows: list[AttemptDiagnosis]) -> str:
     ]
     for r in rows:
         up = "(" + ", ".join(f"{v:+.2f}" for v in r.up_in_object) + ")"
-        cand = "-" if r.candidates_covering is None else str(r.candidates_covering)
         quality = "-" if r.quality is None else f"{r.quality:.2f}"
         free = "-" if r.free is None else ("yes" if r.free else "no")
         flag = "" if r.replayed else "  (replay diverged)"
         lines.append(
             f"{r.episode:>7} {r.attempt:>7} {r.outcome:<11} {up:<22} {r.labels:>6} "
-            f"{cand:>10} {r.returned_covering:>8} {quality:>7} {free:>5}{flag}"
+            f"{r.candidates_covering:>10} {r.returned_covering:>8} {quality:>7} {free:>5}{flag}"
         )
     failed = [r for r in rows if r.outcome != "success"]
     if failed:
         no_label = sum(r.labels == 0 for r in failed)
         poor = sum(r.quality is not None and r.quality == 0.0 for r in failed)
-        dropped = sum(
-            r.labels > 0 and (r.candidates_covering or 0) > 0 and r.returned_covering == 0 for r in failed
-        )
+        dropped = sum(r.labels > 0 and r.candidates_covering > 0 and r.returned_covering == 0 for r in failed)
         lines += [
             "",
             f"{len(failed)} of {len(rows)} attempts failed; of those, {no_label} had no label on "

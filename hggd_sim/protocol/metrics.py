@@ -9,6 +9,11 @@ Definitions (pooled over the run, as in the VGN/GIGA clutter-removal protocol):
         against it);
     attempts per object = executed attempts / objects removed by grasping.
 A rate whose denominator is zero is None (null in JSON).
+
+The headline intervals of the three rates are episode-level (a cluster bootstrap over
+episodes, :mod:`hggd_sim.protocol.statistics`): attempts within an episode are not
+independent. The attempt-level Wilson interval is kept as a labelled extra; it treats every
+attempt as an independent trial and is too narrow on clustered data.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import numpy as np
 
 from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.protocol.records import AttemptRecord, EndReason, EpisodeRecord, RecordError
+from hggd_sim.protocol.statistics import BootstrapSettings, EpisodeCounts, Interval, episode_intervals
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -124,15 +130,26 @@ class Summary:
         attempts: executed attempts (the success rate's denominator).
         successes: successful attempts.
         grasp_success_rate: successes / attempts.
-        grasp_success_rate_ci95: 95 % Wilson score interval of the success rate.
+        grasp_success_rate_ci95: the success rate's episode-bootstrap interval (``interval``
+            says how it was made).
         completion_rate: cleared episodes / episodes.
+        completion_rate_ci95: its episode-bootstrap interval.
         declutter_rate: objects removed by grasping / objects.
+        declutter_rate_ci95: its episode-bootstrap interval.
+        grasp_success_rate_ci95_wilson_attempt_level: the Wilson score interval over attempts,
+            as if they were independent (an extra: narrower than the episode interval).
+        interval: how the episode intervals were made (:meth:`BootstrapSettings.to_dict`:
+            method, resamples, seed, level).
         attempts_per_object: attempts / objects removed.
         objects, objects_removed, knocked_off: pooled object counts.
         outcomes: attempt rows per outcome value (every outcome, zeros included).
         end_reasons: episodes per end-reason value.
         median_perception_s, median_planning_s, median_execution_s: medians over the attempt
             rows where that stage ran (None if it never ran).
+
+    A summary.json written before the episode intervals were recorded (no ``interval``) reads
+    back with its ``grasp_success_rate_ci95`` (a Wilson interval then) as the attempt-level
+    Wilson interval and None for the episode intervals and ``interval``.
     """
 
     task: str
@@ -142,9 +159,13 @@ class Summary:
     attempts: int
     successes: int
     grasp_success_rate: float | None
-    grasp_success_rate_ci95: tuple[float, float]
+    grasp_success_rate_ci95: tuple[float, float] | None
     completion_rate: float | None
+    completion_rate_ci95: tuple[float, float] | None
     declutter_rate: float | None
+    declutter_rate_ci95: tuple[float, float] | None
+    grasp_success_rate_ci95_wilson_attempt_level: tuple[float, float]
+    interval: dict[str, Any] | None
     attempts_per_object: float | None
     objects: int
     objects_removed: int
@@ -157,7 +178,8 @@ class Summary:
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
-        out["grasp_success_rate_ci95"] = list(self.grasp_success_rate_ci95)
+        for key in _INTERVAL_KEYS:
+            out[key] = None if out[key] is None else list(out[key])
         return out
 
     def to_json(self) -> str:
@@ -166,8 +188,21 @@ class Summary:
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> Summary:
         values = dict(data)
-        values["grasp_success_rate_ci95"] = tuple(values["grasp_success_rate_ci95"])
+        if "interval" not in values:  # written before the episode intervals: its CI is Wilson's
+            values["grasp_success_rate_ci95_wilson_attempt_level"] = values["grasp_success_rate_ci95"]
+            values.update(interval=None, grasp_success_rate_ci95=None)
+            values.update(completion_rate_ci95=None, declutter_rate_ci95=None)
+        for key in _INTERVAL_KEYS:
+            values[key] = None if values[key] is None else tuple(values[key])
         return Summary(**values)
+
+
+_INTERVAL_KEYS = (
+    "grasp_success_rate_ci95",
+    "completion_rate_ci95",
+    "declutter_rate_ci95",
+    "grasp_success_rate_ci95_wilson_attempt_level",
+)
 
 
 def summarize(
@@ -178,9 +213,16 @@ def summarize(
     policy: str,
     seed: int,
     z: float = 1.96,
+    bootstrap: BootstrapSettings | None = None,
 ) -> Summary:
-    """The summary of finished episodes and their attempt rows (checked consistent first)."""
+    """The summary of finished episodes and their attempt rows (checked consistent first).
+
+    ``z`` sets the attempt-level Wilson interval; ``bootstrap`` the episode intervals (the
+    default settings when None, so that every summary.json is made the same way).
+    """
     check_consistent(attempts, episodes)
+    bootstrap = bootstrap or BootstrapSettings()
+    rates = episode_intervals(EpisodeCounts.from_records(attempts, episodes), bootstrap)
     counts = outcome_counts(attempts)
     n = executed_attempts(attempts)
     successes = counts[Outcome.SUCCESS]
@@ -192,9 +234,13 @@ def summarize(
         attempts=n,
         successes=successes,
         grasp_success_rate=_ratio(successes, n),
-        grasp_success_rate_ci95=wilson_interval(successes, n, z),
+        grasp_success_rate_ci95=_bounds(rates.grasp_success_rate),
         completion_rate=completion_rate(episodes),
+        completion_rate_ci95=_bounds(rates.completion_rate),
         declutter_rate=declutter_rate(episodes),
+        declutter_rate_ci95=_bounds(rates.declutter_rate),
+        grasp_success_rate_ci95_wilson_attempt_level=wilson_interval(successes, n, z),
+        interval=bootstrap.to_dict(),
         attempts_per_object=attempts_per_object(attempts, episodes),
         objects=sum(e.num_objects for e in episodes),
         objects_removed=sum(e.objects_removed for e in episodes),
@@ -205,6 +251,10 @@ def summarize(
         median_planning_s=_median([a.planning_s for a in attempts]),
         median_execution_s=_median([a.execution_s for a in attempts]),
     )
+
+
+def _bounds(interval: Interval) -> tuple[float, float]:
+    return interval.low, interval.high
 
 
 def _ratio(num: int, den: int) -> float | None:

@@ -1,7 +1,8 @@
 """The outcome taxonomy of one grasp attempt.
 
 Every attempt row of a run (``attempts.jsonl``) carries exactly one :class:`Outcome`. The
-values are the strings written to disk; never rename one without migrating old runs.
+values are the strings written to disk; never rename one without migrating old runs. Which
+outcome a measured attempt gets is the success rule's (:mod:`hggd_sim.protocol.success`).
 """
 
 from __future__ import annotations

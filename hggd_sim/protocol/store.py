@@ -32,7 +32,7 @@ import numpy as np
 from hggd_sim.atomic import TMP_SUFFIX, atomic_write_bytes, atomic_write_text
 from hggd_sim.config import differing_fields, lookup_dotted
 from hggd_sim.errors import ConfigError, HggdSimError
-from hggd_sim.grasp.gripper import EARLIER_GEOMETRY
+from hggd_sim.machine import cpu_name
 from hggd_sim.protocol.metrics import Summary, check_consistent, summarize
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord, RecordError
 
@@ -51,34 +51,33 @@ _R = TypeVar("_R", AttemptRecord, EpisodeRecord)
 PROTOCOL_VERSION = 2
 #: The version of a config.json written before the field existed.
 UNVERSIONED_PROTOCOL = 1
-#: Stands for "not recorded" in :data:`LATER_FIELDS`: any requested value matches.
+#: The earlier value of a field that runs were once made without and whose value then is not
+#: known: a stored config that lacks the field is compared without it.
 UNRECORDED = "<unrecorded>"
-#: Fields added to config.json after runs had been made without them, each with the value
-#: such a run had: a stored config that lacks one is compared as if it held that value
-#: (:data:`UNRECORDED`: compared without it), so its run resumes as it always did, and a
-#: request for the new behaviour is refused.
-LATER_FIELDS = {
-    "policy_settings.checkpoint_sha256": UNRECORDED,
-    "policy_settings.settings.fallback_to_unchecked": False,
-    "policy_settings.settings.repair_back_m": 0.0,
-    "policy_settings.settings.repair_side_m": 0.0,
-    "task_settings.scene.decomposition.preprocess_mode": "auto",
-    # Runs made before the gripper model was recorded used one box per follower link.
-    "task_settings.gripper": EARLIER_GEOMETRY,
-    # Runs made before the environment was recorded (every cell of experiments/results/ up
-    # to then) resume with any versions: which ones made them is not known.
+#: The store's own fields added to config.json after runs had been made without them, each
+#: with the value such a run had. Runs made before the environment was recorded resume with
+#: any versions: which ones made them is not known. The settings' own such fields come with
+#: the config (:attr:`RunConfig.earlier_values`), from the code that makes the settings.
+STORE_EARLIER_VALUES = {
     "environment": UNRECORDED,
+    "environment.compute": UNRECORDED,
+    "environment.cpu": UNRECORDED,
 }
+#: Recorded for the reader, not compared on resume: the same settings and package versions
+#: on another machine of the same compute (``environment.compute``) may finish a run.
+INFORMATIONAL_FIELDS = ("environment.cpu",)
 #: The packages whose versions decide a run's numbers, recorded in its config.json
 #: (``environment``); constraints.txt pins the versions the committed results were made with.
 ENVIRONMENT_PACKAGES = ("mujoco", "mink", "numpy", "scipy", "torch")
 
 
-def current_environment(torch_threads: int = 0) -> dict[str, Any]:
+def current_environment(torch_threads: int = 0, compute: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """What a run records as its ``environment``: the versions of python and of
     :data:`ENVIRONMENT_PACKAGES` (read from the installed metadata, so nothing is imported;
-    a package that is not installed is left out), and ``torch_threads``, the intra-op
-    threads torch runs the policy with (0: the policy does not use torch).
+    a package that is not installed is left out), ``torch_threads``, the intra-op threads
+    torch runs the policy with (0: the policy does not use torch), ``compute``, what the
+    policy's device, precision and runtime resolved to where it has them, and ``cpu``, the
+    machine's CPU (:func:`hggd_sim.machine.cpu_name`; not compared on resume).
 
     Both decide the numbers: mujoco 4.1.0 gives other results than 4.0.1, and HGGD's results
     change with torch's thread count (the order of float reductions changes).
@@ -92,6 +91,9 @@ def current_environment(torch_threads: int = 0) -> dict[str, Any]:
     if isinstance(torch_threads, bool) or not isinstance(torch_threads, int) or torch_threads < 0:
         raise ValueError(f"torch_threads must be a non-negative int, got {torch_threads!r}")
     env["torch_threads"] = torch_threads
+    if compute:
+        env["compute"] = dict(compute)
+    env["cpu"] = cpu_name()
     return env
 
 
@@ -138,6 +140,12 @@ class RunConfig:
         environment: the package versions and torch threads (:func:`current_environment`);
             empty when not recorded (configs written before the field; left out of
             :meth:`to_dict` then).
+        earlier_values: dotted fields of the settings (``task_settings.*``,
+            ``policy_settings.*``) added after runs had been made without them, each with
+            the value such a run had (:data:`UNRECORDED`: compared without it), so that such
+            a run resumes as it always did and a request for the new behaviour is refused.
+            Given by the code that makes the settings (:func:`hggd_sim.protocol.run.run_config`);
+            not written to config.json and not compared.
     Keep the number of episodes out of the settings so that a run can be extended.
     """
 
@@ -148,6 +156,7 @@ class RunConfig:
     policy_settings: Mapping[str, Any] = field(default_factory=dict)
     protocol: int = PROTOCOL_VERSION
     environment: Mapping[str, Any] = field(default_factory=dict)
+    earlier_values: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("task", "policy"):
@@ -168,6 +177,17 @@ class RunConfig:
             object.__setattr__(self, name, normalised)
         if isinstance(self.protocol, bool) or not isinstance(self.protocol, int) or self.protocol < 1:
             raise ConfigError("run config", "protocol", f"must be a positive int, got {self.protocol!r}")
+        for dotted in self.earlier_values:
+            if not isinstance(dotted, str) or dotted.split(".")[0] not in (
+                "task_settings",
+                "policy_settings",
+            ):
+                raise ConfigError(
+                    "run config",
+                    "earlier_values",
+                    f"keys must be dotted fields under task_settings or policy_settings, got {dotted!r}",
+                )
+        object.__setattr__(self, "earlier_values", dict(self.earlier_values))
 
     def to_dict(self) -> dict[str, Any]:
         out = {
@@ -446,10 +466,15 @@ def _complete_lines(path: Path) -> list[str]:
 
 def config_differences(stored: dict, config: RunConfig) -> list[str]:
     """Dotted fields where a stored config.json (parsed) differs from ``config``; a field
-    added since the run was made (:data:`LATER_FIELDS`) counts only where the run's earlier
-    value differs from the requested one."""
+    added since the run was made (:data:`STORE_EARLIER_VALUES`, ``config.earlier_values``)
+    counts only where the run's earlier value differs from the requested one."""
     stored, requested = _versioned(stored), config.to_dict()
-    return [d for d in differing_fields(stored, requested) if not _as_before(stored, requested, d)]
+    earlier = _earlier_values(config)
+    return [
+        d
+        for d in differing_fields(stored, requested)
+        if d not in INFORMATIONAL_FIELDS and not _as_before(stored, requested, d, earlier)
+    ]
 
 
 def _versioned(stored):
@@ -478,7 +503,8 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
     if diffs:
         first = diffs[0]
         also = f" (also differs: {', '.join(diffs[1:])})" if len(diffs) > 1 else ""
-        values = f"stored {_stored_value(stored, first)!r}, requested {lookup_dotted(requested, first)!r}"
+        was = _stored_value(stored, first, _earlier_values(config))
+        values = f"stored {was!r}, requested {lookup_dotted(requested, first)!r}"
         if first.split(".")[0] == "environment":
             why = (
                 "the run was made with other package versions or torch threads (its config.json's "
@@ -490,16 +516,47 @@ def _check_same_config(path: Path, config: RunConfig) -> None:
         raise RunConfigMismatch(str(path), first, f"{values}; {why}{also}")
 
 
-def _as_before(stored: dict, requested: dict, dotted: str) -> bool:
+def existing_run_error(out_dir: str | os.PathLike[str], config: RunConfig) -> RunDirectoryError:
+    """The error for starting ``config`` without resuming in a directory that holds a run.
+
+    It names the run the directory holds (task, policy, seed, episodes finished) and
+    suggests ``--resume`` only where resuming would be accepted, that is where the stored
+    config matches ``config``; otherwise it says why resuming would be refused.
+    """
+    root = Path(out_dir)
+    path = root / CONFIG_FILE
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        return RunDirectoryError(f"{path}: cannot read the stored run config: {e}")
+    held = {k: stored.get(k, "?") for k in ("task", "policy", "seed")} if isinstance(stored, dict) else {}
+    finished = len(_complete_lines(root / EPISODES_FILE)) if (root / EPISODES_FILE).is_file() else 0
+    what = ", ".join(f"{k} {v}" for k, v in held.items()) + f", {finished} episodes finished"
+    try:
+        _check_same_config(path, config)
+    except RunConfigMismatch as e:
+        return RunDirectoryError(
+            f"{root} holds another run ({what}), which --resume would refuse: field '{e.field}': {e.problem}"
+        )
+    return RunDirectoryError(
+        f"{root} already holds this run ({what}): pass --resume to continue it, or choose another --out"
+    )
+
+
+def _earlier_values(config: RunConfig) -> dict[str, Any]:
+    return {**STORE_EARLIER_VALUES, **config.earlier_values}
+
+
+def _as_before(stored: dict, requested: dict, dotted: str, earlier: Mapping[str, Any]) -> bool:
     """True when ``dotted`` differs only because ``stored`` predates it: the value runs had
     before it (or :data:`UNRECORDED`) is what ``requested`` holds."""
-    return _stored_value(stored, dotted) in (UNRECORDED, lookup_dotted(requested, dotted))
+    return _stored_value(stored, dotted, earlier) in (UNRECORDED, lookup_dotted(requested, dotted))
 
 
-def _stored_value(stored: dict, dotted: str):
+def _stored_value(stored: dict, dotted: str, earlier: Mapping[str, Any]):
     """The stored value, or for a later field the stored config lacks, the value it had."""
     value = lookup_dotted(stored, dotted)
-    return LATER_FIELDS.get(dotted, value) if value == "<absent>" else value
+    return earlier.get(dotted, value) if value == "<absent>" else value
 
 
 def _append_line(f: IO[bytes], line: str) -> None:

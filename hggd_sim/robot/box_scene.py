@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hggd_sim.robot.model import RobotPlacement, attach_robot, set_home
+from hggd_sim.robot.arm import RobotPlacement, attach_robot, set_home
 from hggd_sim.scene import names
 from hggd_sim.scene.physics import PhysicsOptions, apply_contact_options
 

@@ -1,21 +1,24 @@
-"""Execute one grasp with the UR5e + 2F-85 on a live scene and classify the outcome.
+"""Execute one grasp with the UR5e + 2F-85 on a live scene and measure what happened.
 
 An attempt: plan (:mod:`hggd_sim.robot.planning`: IK along the motion and a kinematic
 collision check), then physics: transit to a high waypoint in joint space, straight down
 to the pre-grasp, straight along the approach, close the 2F-85 (ctrl 255) until the fingers
-stop, lift straight up, hold, and classify into exactly one :class:`Outcome`:
+stop, lift straight up by ``planning.lift_m``, hold for ``hold_s``. The result is an
+:class:`~hggd_sim.robot.measurement.AttemptMeasurement`; the benchmark's success rule
+(:mod:`hggd_sim.protocol.success`) turns it into an outcome. The attempt stops at its first
+event:
 
-- ``unreachable``: no converged IK (1 mm / 1 degree) or a planned path in collision;
-- ``collision``: a robot geom touched the scene (table, objects) before closing; a finger
-  pad touching an object in the last ``touch_tolerance_m`` of the approach is allowed;
-- ``empty``: after closing, no object touches both distal finger links;
-- ``slipped``: an object was between the fingers after closing but not after the hold;
-- ``success``: the object rose at least ``success_rise_m`` and is still between the fingers;
-- ``sim_error``: NaN, runaway velocities or a fatal MuJoCo warning; never raised.
+- no grasp of the batch plans: no converged IK (1 mm / 1 degree) or a path in collision;
+- a robot geom touches the scene (table, objects) before closing; a finger pad touching an
+  object in the last ``touch_tolerance_m`` of the approach is allowed;
+- after closing, no object touches both distal finger links;
+- during the hold, the object falls out of the fingers (below ``fallen_rise_m`` above its
+  start and no longer between them);
+- NaN, runaway velocities or a fatal MuJoCo warning (recorded, never raised).
 
 Arm joints are streamed to the position servos at every physics step
 (:func:`hggd_sim.robot.trajectory.servo_setpoints`); gravity compensation is a model
-option (:func:`hggd_sim.robot.model.attach_robot`).
+option (:func:`hggd_sim.robot.arm.attach_robot`).
 """
 
 from __future__ import annotations
@@ -28,18 +31,11 @@ import numpy as np
 
 from hggd_sim.errors import ConfigError, SimulationError
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.protocol.outcomes import Outcome
+from hggd_sim.robot.arm import GRIPPER_OPEN, RobotPlacement
 from hggd_sim.robot.handles import RobotHandles
 from hggd_sim.robot.ik import ArmIK, IKOptions
-from hggd_sim.robot.model import GRIPPER_OPEN, RobotPlacement
+from hggd_sim.robot.measurement import AttemptMeasurement
 from hggd_sim.robot.motion import ContactWatch, StepGuard, follow, move_gripper, wait
-from hggd_sim.robot.outcomes import (
-    Workspace,
-    held_object,
-    nearest_object,
-    on_table,
-    removed_objects,
-)
 from hggd_sim.robot.planning import (
     GraspPlan,
     PlanningOptions,
@@ -49,6 +45,13 @@ from hggd_sim.robot.planning import (
     plan_grasp,
 )
 from hggd_sim.robot.selection import select_grasp
+from hggd_sim.robot.state_checks import (
+    Workspace,
+    held_object,
+    nearest_object,
+    on_table,
+    removed_objects,
+)
 from hggd_sim.robot.trajectory import (
     MIN_JERK_PEAK_RATE,
     JointTrajectory,
@@ -62,7 +65,11 @@ from hggd_sim.robot.trajectory import (
 
 @dataclass(frozen=True)
 class ExecutionOptions:
-    """Motion timing and outcome thresholds of an attempt (SI units).
+    """Motion timing and measurement thresholds of an attempt (SI units).
+
+    The benchmark derives ``planning.lift_m``, ``hold_s`` and ``fallen_rise_m`` from its
+    success rule (:func:`hggd_sim.protocol.success.execution_options`); the defaults match
+    the default rule.
 
     Attributes:
         planning, ik, workspace: see their classes.
@@ -75,7 +82,8 @@ class ExecutionOptions:
         close_still_rad_s: the fingers have stopped once the driver joint is slower.
         hold_s: hold time after the lift.
         touch_tolerance_m: end of the approach in which pad-object contacts are allowed.
-        success_rise_m: rise of the object that counts as lifted.
+        fallen_rise_m: during the hold, an object less than this above its start that is no
+            longer between the fingers has fallen out, and the hold stops.
         validity_every: physics steps between NaN / warning checks.
     """
 
@@ -93,49 +101,20 @@ class ExecutionOptions:
     close_still_rad_s: float = 0.05
     hold_s: float = 1.0
     touch_tolerance_m: float = 0.01
-    success_rise_m: float = 0.10
+    fallen_rise_m: float = 0.05
     validity_every: int = 20
 
     def __post_init__(self) -> None:
-        # An object slides a few millimetres in the grip while lifting.
-        if self.planning.lift_m < self.success_rise_m + 0.02:
+        for name in ("hold_s", "settle_s", "touch_tolerance_m", "fallen_rise_m"):
+            if getattr(self, name) < 0:
+                raise ConfigError("ExecutionOptions", name, f"must be >= 0, got {getattr(self, name)}")
+        if self.fallen_rise_m > self.planning.lift_m:
             raise ConfigError(
                 "ExecutionOptions",
-                "planning.lift_m",
-                f"the lift ({self.planning.lift_m} m) must exceed success_rise_m "
-                f"({self.success_rise_m} m) by at least 0.02 m, or no grasp can succeed",
+                "fallen_rise_m",
+                f"{self.fallen_rise_m} m is above the lift ({self.planning.lift_m} m): "
+                "every lifted object would count as fallen",
             )
-        for name in ("hold_s", "settle_s", "touch_tolerance_m"):
-            if getattr(self, name) < 0:
-                raise ConfigError("ExecutionOptions", name, "must be >= 0")
-
-
-@dataclass(frozen=True)
-class ExecutionResult:
-    """What one attempt did.
-
-    Attributes:
-        outcome: the one outcome of the attempt.
-        object_index: the object involved: the one between the fingers, the one struck, or
-            the one nearest the grasp centre; -1 if the scene has none.
-        planning_s: wall time of grasp selection, IK and collision checks.
-        execution_s: wall time of the physics.
-        knocked_off: objects on the table before the attempt and off it after.
-        grasp_index: index of the executed grasp in its batch (-1 if none or unknown).
-        sim_time_s: simulated time of the attempt.
-        rise_m: how far the involved object rose (0 if it was not lifted).
-        detail: why, in words (the failing IK waypoint, the contact pair, ...).
-    """
-
-    outcome: Outcome
-    object_index: int
-    planning_s: float
-    execution_s: float
-    knocked_off: tuple[int, ...]
-    grasp_index: int = -1
-    sim_time_s: float = 0.0
-    rise_m: float = 0.0
-    detail: str = ""
 
 
 class GraspExecutor:
@@ -184,62 +163,66 @@ class GraspExecutor:
 
     def attempt(
         self, data: mujoco.MjData, grasps: Grasps, max_candidates: int | None = None
-    ) -> ExecutionResult:
+    ) -> AttemptMeasurement:
         """Select the first executable grasp of a ranked batch and execute it."""
         if len(grasps) == 0:
-            return ExecutionResult(Outcome.NO_GRASP, -1, 0.0, 0.0, (), detail="no grasps")
+            return AttemptMeasurement(proposed=0)
         selection = select_grasp(self.model, data, grasps, self, max_candidates)
         if selection.plan is None:
-            obj = self.nearest(data, grasps.T_world_grasp[0][:3, 3])
-            detail = f"none of {selection.tried} grasps passed; best: {selection.reasons[0]}"
-            return ExecutionResult(Outcome.UNREACHABLE, obj, selection.planning_s, 0.0, (), detail=detail)
+            return AttemptMeasurement(
+                proposed=len(grasps),
+                plan_failure=f"none of {selection.tried} grasps passed; best: {selection.reasons[0]}",
+                object_index=self.nearest(data, grasps.T_world_grasp[0][:3, 3]),
+                planning_s=selection.planning_s,
+            )
         result = self.run(data, selection.plan)
-        return replace(result, planning_s=selection.planning_s, grasp_index=selection.index)
+        return replace(
+            result, proposed=len(grasps), planning_s=selection.planning_s, grasp_index=selection.index
+        )
 
     def execute(
         self, data: mujoco.MjData, T_world_grasp: np.ndarray, width_m: float | None = None
-    ) -> ExecutionResult:
+    ) -> AttemptMeasurement:
         """Plan and execute one grasp (4, 4) from the current state."""
         start = time.perf_counter()
         result = self.plan(data, T_world_grasp, width_m)
         planning_s = _since(start)
         if result.plan is None:
-            obj = self.nearest(data, np.asarray(T_world_grasp)[:3, 3])
-            detail = result.reason
-            return ExecutionResult(Outcome.UNREACHABLE, obj, planning_s, 0.0, (), detail=detail)
-        return replace(self.run(data, result.plan), planning_s=planning_s)
+            return AttemptMeasurement(
+                proposed=1,
+                plan_failure=result.reason,
+                object_index=self.nearest(data, np.asarray(T_world_grasp)[:3, 3]),
+                planning_s=planning_s,
+            )
+        return replace(self.run(data, result.plan), grasp_index=0, planning_s=planning_s)
 
-    def run(self, data: mujoco.MjData, plan: GraspPlan) -> ExecutionResult:
-        """Run a plan in physics and classify the outcome (``planning_s`` is left 0)."""
+    def run(self, data: mujoco.MjData, plan: GraspPlan) -> AttemptMeasurement:
+        """Run a plan in physics and measure it (one grasp proposed; ``planning_s`` is 0)."""
         h = self.handles
         start, sim_start = time.perf_counter(), data.time
         guard = StepGuard(data, self.options.validity_every)
         present = on_table(data, h, self.options.workspace) & ~removed_objects(self.model, h)
         start_z = data.xpos[h.object_body, 2].copy()
         try:
-            outcome, obj, detail = self._run(data, plan, guard, start_z)
+            measured = self._run(data, plan, guard, start_z)
             guard.check(data)
         except (SimulationError, mujoco.FatalError, FloatingPointError) as error:
-            outcome, obj, detail = Outcome.SIM_ERROR, -1, str(error)
+            measured = AttemptMeasurement(proposed=1, sim_error=str(error))
+        obj = measured.object_index
         finite = np.isfinite(data.xpos[h.object_body]).all(axis=1)
-        knocked = present & finite & ~on_table(data, h, self.options.workspace)
-        if outcome == Outcome.SUCCESS:
-            knocked[obj] = False
+        left = present & finite & ~on_table(data, h, self.options.workspace)
         rise = float(data.xpos[h.object_body[obj], 2] - start_z[obj]) if obj >= 0 else 0.0
-        return ExecutionResult(
-            outcome=outcome,
-            object_index=obj,
-            planning_s=0.0,
-            execution_s=_since(start),
-            knocked_off=tuple(int(i) for i in np.flatnonzero(knocked)),
-            sim_time_s=float(data.time - sim_start),
+        return replace(
+            measured,
+            left_table=tuple(int(i) for i in np.flatnonzero(left)),
             rise_m=rise if np.isfinite(rise) else 0.0,
-            detail=detail,
+            execution_s=_since(start),
+            sim_time_s=float(data.time - sim_start),
         )
 
     def _run(
         self, data: mujoco.MjData, plan: GraspPlan, guard: StepGuard, start_z: np.ndarray
-    ) -> tuple[Outcome, int, str]:
+    ) -> AttemptMeasurement:
         opt, h, m = self.options, self.handles, self.model
         centre = plan.T_world_pinch[:3, 3]
         data.ctrl[h.gripper_ctrl] = GRIPPER_OPEN
@@ -259,32 +242,28 @@ class GraspExecutor:
                 robot, other = hit
                 obj = int(h.geom_object[other])
                 obj = obj if obj >= 0 else self.nearest(data, centre)
-                return (
-                    Outcome.COLLISION,
-                    obj,
-                    f"{name}: {geom_label(m, robot)} hit {geom_label(m, other)}",
-                )
+                contact = f"{name}: {geom_label(m, robot)} hit {geom_label(m, other)}"
+                return AttemptMeasurement(proposed=1, object_index=obj, contact=contact)
         wait(m, data, opt.settle_s, guard)
         move_gripper(m, data, h, guard, True, opt.close_min_s, opt.close_max_s, opt.close_still_rad_s)
         obj = held_object(data, h, prefer=self.nearest(data, centre))
         if obj < 0:
-            return Outcome.EMPTY, self.nearest(data, centre), "no object between the fingers"
+            return AttemptMeasurement(proposed=1, object_index=self.nearest(data, centre))
         lift = self.timed(plan.lift, opt.lift_speed_m_s)
         follow(m, data, h, self.setpoints(lift), guard)
         # Hold in 20 ms chunks; stop early once the object has fallen out of the fingers.
-        chunk = max(1, int(round(0.02 / m.opt.timestep)))
-        for k in range(0, int(round(opt.hold_s / m.opt.timestep)), chunk):
-            dropped = data.xpos[h.object_body[obj], 2] < start_z[obj] + 0.5 * opt.success_rise_m
-            if dropped and held_object(data, h, obj) != obj:
-                when = f"after {k * m.opt.timestep:.2f} s of the hold" if k else "in the lift"
-                return Outcome.SLIPPED, obj, f"lost {when}"
+        dt = m.opt.timestep
+        chunk = max(1, int(round(0.02 / dt)))
+        steps = int(np.ceil(opt.hold_s / dt - 1e-9))
+        held = AttemptMeasurement(proposed=1, object_index=obj, closed_on_object=True)
+        for k in range(0, steps, chunk):
+            fallen = data.xpos[h.object_body[obj], 2] < start_z[obj] + opt.fallen_rise_m
+            if fallen and held_object(data, h, obj) != obj:
+                return replace(held, fell_out=True, hold_ran_s=k * dt)
             mujoco.mj_step(m, data, chunk)
             guard.check(data)
-        rise = data.xpos[h.object_body[obj], 2] - start_z[obj]
-        held = held_object(data, h, obj) == obj
-        if held and rise >= opt.success_rise_m:
-            return Outcome.SUCCESS, obj, ""
-        return Outcome.SLIPPED, obj, f"rose {1000 * rise:.0f} mm, between the fingers: {held}"
+        ran = len(range(0, steps, chunk)) * chunk * dt
+        return replace(held, hold_ran_s=ran, held_at_end=held_object(data, h, obj) == obj)
 
     def timed(
         self, path: np.ndarray, speed_m_s: float | None, joint_speed: float | None = None
@@ -324,7 +303,7 @@ def execute_grasp(
     T_world_grasp: np.ndarray,
     width_m: float | None = None,
     executor: GraspExecutor | None = None,
-) -> ExecutionResult:
+) -> AttemptMeasurement:
     """Plan and execute one grasp (4, 4) on the live ``model``/``data``.
 
     Pass an ``executor`` built for ``model`` to reuse its IK model across calls.

@@ -1,6 +1,6 @@
 """Ids of the robot and scene elements in a compiled scene model, looked up once.
 
-The robot is found through the names of :mod:`hggd_sim.robot.model`, the objects and the
+The robot is found through the names of :mod:`hggd_sim.robot.arm`, the objects and the
 table through :mod:`hggd_sim.scene.names`. Everything here is an array a per-step check can
 index without a Python loop.
 """
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hggd_sim.robot.model import (
+from hggd_sim.robot.arm import (
     ARM_ACTUATORS,
     ARM_JOINTS,
     GRIPPER_ACTUATOR,

@@ -33,7 +33,7 @@ import mink
 import mujoco
 import numpy as np
 
-from hggd_sim.robot.model import ARM_JOINTS, BASE_BODY, PINCH_SITE, PREFIX, load_arm_with_gripper
+from hggd_sim.robot.arm import ARM_JOINTS, BASE_BODY, PINCH_SITE, PREFIX, load_arm_with_gripper
 from hggd_sim.scene.names import TABLE_GEOM
 from hggd_sim.transforms import rotation_angle
 
@@ -98,7 +98,7 @@ class ArmIK:
     """IK of the arm of a scene model (see the module docstring for the design).
 
     Args:
-        scene_model: compiled scene holding the robot (names from ``hggd_sim.robot.model``)
+        scene_model: compiled scene holding the robot (names from ``hggd_sim.robot.arm``)
             and, optionally, the geom ``table``.
         home_q: (6,) joint angles the posture task pulls towards.
         options: solver settings.

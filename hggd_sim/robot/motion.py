@@ -13,9 +13,9 @@ import mujoco
 import numpy as np
 
 from hggd_sim.errors import SimulationError
+from hggd_sim.robot.arm import GRIPPER_CLOSED, GRIPPER_OPEN
 from hggd_sim.robot.handles import RobotHandles
-from hggd_sim.robot.model import GRIPPER_CLOSED, GRIPPER_OPEN
-from hggd_sim.robot.outcomes import robot_scene_contacts, state_invalid, warning_counts
+from hggd_sim.robot.state_checks import robot_scene_contacts, state_invalid, warning_counts
 
 
 class StepGuard:

@@ -13,7 +13,7 @@ and only moves in joint space high above it.
 
 A plan is rejected (the attempt is ``unreachable``) when an IK waypoint does not converge,
 when the closing fingertips would reach the table (they advance about 13 mm along the
-approach while closing: :func:`hggd_sim.grasp.gripper.gripper_boxes`), or when the robot
+approach while closing: :meth:`~hggd_sim.grasp.gripper.GripperModel.boxes`), or when the robot
 touches the scene anywhere on start -> high -> pre-grasp -> grasp in a kinematic check:
 configurations sampled along the path are set in a scratch ``MjData`` (a copy of the live
 state; the live one is never touched) and ``mj_collision`` is run with the robot geoms'
@@ -28,10 +28,16 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.frames import flip_symmetric, pinch_pose_from_grasp
-from hggd_sim.grasp.gripper import MODEL_MAX_GAP_M, gripper_boxes
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.robot.handles import RobotHandles
 from hggd_sim.robot.ik import ArmIK, IKResult
+
+#: The highest lift the planner accepts, metres: a top-down grasp 3 cm above the table top
+#: at the workspace centre can be lifted this far at any yaw, and 5 cm higher is out of the
+#: arm's reach from there (tests/test_robot_execute.py checks both).
+MAX_LIFT_M = 0.50
 
 
 @dataclass(frozen=True)
@@ -40,7 +46,7 @@ class PlanningOptions:
 
     Attributes:
         pregrasp_m: pre-grasp distance back along the approach.
-        lift_m: lift height above the grasp.
+        lift_m: lift height above the grasp, in (0, ``MAX_LIFT_M``].
         safe_z_m: height of the transit waypoint above the table top.
         waypoint_step_m: IK waypoint spacing on the straight lines.
         check_step_m: spacing of the collision-checked configurations on the lines.
@@ -59,6 +65,11 @@ class PlanningOptions:
     clearance_m: float = 0.002
     fingertip_clearance_m: float = 0.002
     closing_margin_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.lift_m <= MAX_LIFT_M:
+            problem = f"must lie in (0, {MAX_LIFT_M}] m (MAX_LIFT_M), got {self.lift_m}"
+            raise ConfigError("PlanningOptions", "lift_m", problem)
 
 
 @dataclass(frozen=True)
@@ -207,8 +218,8 @@ def fingertip_table_clearance(
     zero when ``width_m`` is None).
     """
     end = 0.0 if width_m is None else max(0.0, width_m - options.closing_margin_m)
-    widths = np.linspace(MODEL_MAX_GAP_M, min(end, MODEL_MAX_GAP_M), 6)
-    corners = gripper_boxes(widths).corners().reshape(-1, 3)
+    widths = np.linspace(ROBOTIQ_2F85.max_gap_m, min(end, ROBOTIQ_2F85.max_gap_m), 6)
+    corners = ROBOTIQ_2F85.boxes(widths).corners().reshape(-1, 3)
     z = corners @ T_world_grasp[2, :3] + T_world_grasp[2, 3]
     return float(z.min() - table_top_z)
 

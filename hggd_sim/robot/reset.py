@@ -12,9 +12,9 @@ import mujoco
 import numpy as np
 
 from hggd_sim.errors import SimulationError
+from hggd_sim.robot.arm import GRIPPER_OPEN
 from hggd_sim.robot.execute import GraspExecutor
 from hggd_sim.robot.handles import RobotHandles
-from hggd_sim.robot.model import GRIPPER_OPEN
 from hggd_sim.robot.motion import StepGuard, follow, move_gripper
 from hggd_sim.robot.planning import line_poses
 from hggd_sim.scene.parking import park_object

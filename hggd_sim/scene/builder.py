@@ -16,7 +16,7 @@ import numpy as np
 
 from hggd_sim.objects.library import SimObject, hull_volume
 from hggd_sim.render.camera import CameraSpec, mujoco_from_opencv_camera
-from hggd_sim.robot.model import RobotPlacement, attach_robot
+from hggd_sim.robot.arm import RobotPlacement, attach_robot
 from hggd_sim.scene import names
 from hggd_sim.scene.parking import PARK_CONTACT_BIT, PARK_ORIGIN, PARK_SPACING
 from hggd_sim.scene.physics import PhysicsOptions, apply_contact_options

@@ -19,7 +19,7 @@ from hggd_sim.objects.decompose import DecompositionParams
 from hggd_sim.objects.library import ObjectPhysics, SimObject, load_object
 from hggd_sim.objects.sets import resolve_objects
 from hggd_sim.objects.source import ObjectSource
-from hggd_sim.robot.model import RobotPlacement, set_home
+from hggd_sim.robot.arm import RobotPlacement, set_home
 from hggd_sim.scene import names
 from hggd_sim.scene.builder import build_spec
 from hggd_sim.scene.recipe import SceneRecipe, SettleSpec
@@ -71,7 +71,26 @@ class ObjectPool:
             chosen.append(obj)
             if len(chosen) == n:
                 return chosen
-        raise HggdSimError(f"only {len(chosen)} of {len(self.sources)} objects load; {n} needed")
+        raise HggdSimError(self.unusable_message())
+
+    def none_loads(self) -> bool:
+        """True once every object of the set has been tried and failed to load."""
+        return len(self._bad) == len(self.sources)
+
+    def unusable_message(self) -> str:
+        """Why no scene can be drawn from this pool: none of its objects loads.
+
+        One loadable object is enough for any scene (objects repeat when the set holds fewer
+        than a scene draws), so the message names the set, its failures and what to change.
+        """
+        sets = ", ".join(dict.fromkeys(s.set_name for s in self.sources))
+        first = next(iter(self._bad.values()), "not loaded")
+        return (
+            f"object set '{sets}': none of its {len(self.sources)} objects can be loaded "
+            f"(first failure: {first}); a scene needs at least one usable object (objects repeat when "
+            "the set holds fewer than the scene draws): fix the meshes, or choose another set with "
+            "the task's scene.objects or --objects"
+        )
 
     def draw(self, rng: np.random.Generator):
         """Objects in a random order: every loadable object once, then with replacement."""
@@ -169,6 +188,8 @@ def _candidate(
         poses = pile_poses(objects, recipe, box_half, rng)
     else:
         objects, poses = packed_poses(pool, n, recipe, rng)
+        if not objects and pool.none_loads():
+            raise HggdSimError(pool.unusable_message())
         if len(objects) < lo:
             return None
     spec = build_spec(objects, poses, recipe.camera, recipe.physics, robot, box_half)

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from hggd_sim.objects.library import SimObject
-from hggd_sim.robot.model import RobotPlacement
+from hggd_sim.robot.arm import RobotPlacement
 from hggd_sim.scene import names
 from hggd_sim.scene.parking import park_object
 from hggd_sim.scene.recipe import SceneRecipe

@@ -151,3 +151,54 @@ def chosen_strips(
         raise IndexError(f"chosen grasp {index} out of range for {len(grasps)} grasps")
     colors = np.array([CHOSEN_RGB], dtype=np.uint8)
     return grasp_strips(grasps[index], colors, radius_m * CHOSEN_RADIUS_SCALE, opening_m)
+
+
+#: Opacity of a heat map drawn over the camera image (adjustable in the viewer).
+HEATMAP_OPACITY = 0.6
+
+
+def heatmap_image(values: np.ndarray, opacity: float = HEATMAP_OPACITY) -> rr.Image:
+    """An (H, W) map in [0, 1] as an RGBA image on the score colormap, alpha rising with the
+    value (cold pixels let the RGB through), drawn above the RGB."""
+    v = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float64)), 0.0, 1.0)
+    if v.ndim != 2:
+        raise ValueError(f"a heat map must be (H, W), got shape {v.shape}")
+    rgb = score_colors(v.ravel(), 0.0, 1.0).reshape(*v.shape, 3)
+    alpha = np.round(255.0 * np.sqrt(v)).astype(np.uint8)[..., None]
+    rgba = np.concatenate([rgb, alpha], axis=-1)
+    return rr.Image(rgba, color_model="RGBA", opacity=float(opacity), draw_order=1.0)
+
+
+def spheres(
+    centres: np.ndarray, radii_m: np.ndarray, scores: np.ndarray | None = None, line_radius_m: float = 0.0008
+) -> rr.Ellipsoids3D:
+    """Wireframe spheres (M, 3) centres, (M,) radii, coloured by an optional (M,) score in [0, 1]."""
+    c = np.asarray(centres, dtype=np.float32).reshape(-1, 3)
+    r = np.asarray(radii_m, dtype=np.float32).reshape(-1)
+    if len(r) != len(c):
+        raise ValueError(f"{len(c)} sphere centres but {len(r)} radii")
+    colors = None if scores is None else score_colors(np.asarray(scores, dtype=np.float64), 0.0, 1.0)
+    return rr.Ellipsoids3D(
+        centers=c,
+        half_sizes=np.repeat(r[:, None], 3, axis=1),
+        colors=colors,
+        line_radii=float(line_radius_m),
+        fill_mode="MajorWireframe",
+    )
+
+
+def contact_arrows(
+    positions: np.ndarray, normals: np.ndarray, forces_n: np.ndarray, m_per_n: float
+) -> rr.Arrows3D:
+    """Arrows from each contact (K, 3) along its unit normal (K, 3), length force (K,) x m_per_n."""
+    p = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
+    f = np.asarray(forces_n, dtype=np.float32).reshape(-1)
+    vectors = np.asarray(normals, dtype=np.float32).reshape(-1, 3) * (f * float(m_per_n))[:, None]
+    return rr.Arrows3D(
+        origins=p,
+        vectors=vectors,
+        radii=0.0015,
+        colors=np.tile(np.array([[255, 90, 20]], dtype=np.uint8), (len(p), 1)),
+        labels=[f"{v:.1f} N" for v in f],
+        show_labels=False,
+    )

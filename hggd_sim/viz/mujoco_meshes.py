@@ -63,9 +63,8 @@ def geom_rgba(model: mujoco.MjModel, geom_id: int) -> np.ndarray:
     return np.array(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom_id], dtype=np.float64)
 
 
-def visual_meshes(model: mujoco.MjModel, max_group: int = 2) -> dict[str, BodyMesh]:
-    """Body name -> its merged visual mesh in the body frame (bodies without one are left out)."""
-    parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+def _visual_geoms(model: mujoco.MjModel, max_group: int):
+    """Yield (geom id, body id, vertices (V, 3) body frame, faces (F, 3), rgba (4,)) of each visual geom."""
     for g in range(model.ngeom):
         rgba = geom_rgba(model, g)
         if model.geom_group[g] > max_group or rgba[3] <= 0.0:
@@ -75,19 +74,45 @@ def visual_meshes(model: mujoco.MjModel, max_group: int = 2) -> dict[str, BodyMe
             continue
         v, f = mesh
         T_body_geom = pose_to_T(model.geom_pos[g], model.geom_quat[g])
-        v_body = v @ T_body_geom[:3, :3].T + T_body_geom[:3, 3]
-        parts.setdefault(int(model.geom_bodyid[g]), []).append((v_body, f, rgba))
+        yield g, int(model.geom_bodyid[g]), v @ T_body_geom[:3, :3].T + T_body_geom[:3, 3], f, rgba
+
+
+def _merge(parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> BodyMesh:
+    vertices, faces, colors, offset = [], [], [], 0
+    for v, f, rgba in parts:
+        vertices.append(v)
+        faces.append(np.asarray(f, dtype=np.int64) + offset)
+        colors.append(np.tile(rgba, (len(v), 1)))
+        offset += len(v)
+    return BodyMesh(np.concatenate(vertices), np.concatenate(faces), np.concatenate(colors))
+
+
+def visual_meshes(model: mujoco.MjModel, max_group: int = 2, world_body: bool = True) -> dict[str, BodyMesh]:
+    """Body name -> its merged visual mesh in the body frame (bodies without one are left out).
+
+    ``world_body=False`` leaves out the world body's geoms (see :func:`world_geom_meshes`).
+    """
+    parts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for _, b, v, f, rgba in _visual_geoms(model, max_group):
+        if b != 0 or world_body:
+            parts.setdefault(b, []).append((v, f, rgba))
+    return {body_name(model, b): _merge(parts[b]) for b in sorted(parts)}
+
+
+def world_geom_meshes(
+    model: mujoco.MjModel, max_group: int = 2, skip: Iterable[str] = ()
+) -> dict[str, BodyMesh]:
+    """Geom name -> mesh (world frame) of each visual geom of the world body (table, floor).
+
+    Args:
+        skip: geom names left out (helper geometry such as the parking shelf).
+    """
+    skipped = set(skip)
     out: dict[str, BodyMesh] = {}
-    for b in sorted(parts):
-        vertices, faces, colors, offset = [], [], [], 0
-        for v, f, rgba in parts[b]:
-            vertices.append(v)
-            faces.append(np.asarray(f, dtype=np.int64) + offset)
-            colors.append(np.tile(rgba, (len(v), 1)))
-            offset += len(v)
-        out[body_name(model, b)] = BodyMesh(
-            np.concatenate(vertices), np.concatenate(faces), np.concatenate(colors)
-        )
+    for g, b, v, f, rgba in _visual_geoms(model, max_group):
+        name = model.geom(g).name or f"geom_{g}"
+        if b == 0 and name not in skipped:
+            out[name] = _merge([(v, f, rgba)])
     return out
 
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hggd_sim.detectors.hggd.config import ModelConfig
 from hggd_sim.detectors.hggd.ghm import preprocess
+from hggd_sim.detectors.hggd.model_config import ModelConfig
 from hggd_sim.detectors.hggd.targets import GridTargets, grid_targets, heatmap_target
 from hggd_sim.errors import HggdSimError
 from hggd_sim.labels.dataset import scene_dirs
@@ -89,9 +89,7 @@ class ViewDataset:
     """The views of one split of one or more dataset folders, in the order given, loaded on
     demand (``len``, ``[i]``)."""
 
-    def __init__(
-        self, data: Path | Sequence[Path], split: str, config: ModelConfig = ModelConfig()
-    ) -> None:
+    def __init__(self, data: Path | Sequence[Path], split: str, config: ModelConfig = ModelConfig()) -> None:
         self.folders = [Path(data)] if isinstance(data, (str, Path)) else [Path(d) for d in data]
         if not self.folders:
             raise HggdSimError("no dataset folder given")

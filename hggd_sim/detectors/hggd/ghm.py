@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from torch import Tensor, nn
 
-from hggd_sim.detectors.hggd.config import ModelConfig
+from hggd_sim.detectors.hggd.model_config import ModelConfig
 
 STAGE_BLOCKS = (3, 4, 6, 3)
 STAGE_CHANNELS = (16, 32, 64, 128)

@@ -18,8 +18,8 @@ import torch
 from torch import Tensor, nn
 
 from hggd_sim.atomic import TMP_SUFFIX
-from hggd_sim.detectors.hggd.config import InferenceConfig, ModelConfig
 from hggd_sim.detectors.hggd.ghm import GHM, preprocess
+from hggd_sim.detectors.hggd.model_config import InferenceConfig, ModelConfig
 from hggd_sim.detectors.hggd.nmg import NMG
 from hggd_sim.detectors.hggd.regions import (
     Centres,
@@ -122,6 +122,23 @@ def grasp2d_features(centres: Centres, config: ModelConfig) -> np.ndarray:
     ).astype(np.float32)
 
 
+@dataclass
+class InferenceTrace:
+    """What one :func:`predict` call saw and thought, filled in by it (for recordings).
+
+    Attributes:
+        heat_logits: (h, w) float32 GHM heat logits, at the GHM's output resolution.
+        centre_m: (R, 3) camera-frame centres of the NMG regions, metres.
+        radius_m: (R,) their ball-query radii, metres.
+        heat: (R,) the GHM heat (probability) of each region's centre.
+    """
+
+    heat_logits: np.ndarray | None = None
+    centre_m: np.ndarray | None = None
+    radius_m: np.ndarray | None = None
+    heat: np.ndarray | None = None
+
+
 @dataclass(frozen=True)
 class CameraGrasps:
     """Grasps in the camera frame, best first.
@@ -155,10 +172,14 @@ def predict(
     rng: np.random.Generator,
     bf16: bool = True,
     nmg: Callable | None = None,
+    trace: InferenceTrace | None = None,
+    ghm: Callable | None = None,
 ) -> tuple[CameraGrasps, dict[str, float]]:
     """Detect grasps in one image (model in eval mode). Returns grasps and stage seconds.
 
-    ``nmg`` replaces ``model.nmg`` (e.g. its :class:`~hggd_sim.detectors.hggd.nmg.FusedNMG`).
+    ``nmg`` replaces ``model.nmg`` (e.g. its :class:`~hggd_sim.detectors.hggd.nmg.FusedNMG`),
+    ``ghm`` replaces ``model.ghm`` (e.g. :class:`~hggd_sim.detectors.hggd.ov_runtime.OpenVinoGHM`).
+    ``trace``, if given, is filled with the heat map and the regions.
     """
     mc = model.config
     timings: dict[str, float] = {}
@@ -173,7 +194,7 @@ def predict(
     timings["preprocess"] = time.perf_counter() - t
     with torch.inference_mode(), torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_bf16):
         t = time.perf_counter()
-        out = model.ghm(x)
+        out = (ghm or model.ghm)(x)
         heat_logits, heads = ghm_numpy(out, 0)
         timings["ghm"] = time.perf_counter() - t
 
@@ -189,6 +210,9 @@ def predict(
             width_m[regions.keep],
         )
         timings["regions"] = time.perf_counter() - t
+        if trace is not None:
+            trace.heat_logits, trace.centre_m, trace.radius_m = heat_logits, centre_m, width_m
+            trace.heat = np.asarray(centres.heat, dtype=np.float64)
 
         t = time.perf_counter()
         if len(centres) == 0:

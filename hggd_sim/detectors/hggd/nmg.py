@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from hggd_sim.detectors.hggd.config import ModelConfig, initial_anchors
+from hggd_sim.detectors.hggd.model_config import ModelConfig, initial_anchors
 
 
 def _mlp1d(*channels: int) -> nn.Sequential:
@@ -145,7 +145,7 @@ class NMG(nn.Module):
             f = torch.cat([f, semantic.transpose(1, 2)], dim=1)
         g = self.global_fc(self.mlp2(f).amax(dim=2))
         h = torch.cat([g, self.embed(grasp2d)], dim=1)
-        return self.cls_head(h), self.offset_head(h).view(len(h), -1, 3)
+        return self.cls_head(h), self.offset_head(h).view(-1, self.config.n_anchors, 3)
 
 
 def _fold(
@@ -243,7 +243,7 @@ class FusedNMG:
         layers = self.layers[dtype]
         cols = points.permute(2, 0, 1).reshape(3, r * n).to(dtype)
         g = self._run_pooled(cols, layers["tnet_features"], r)
-        T = self._linear(g, layers["tnet_fc"]).view(r, 3, 3) + torch.eye(3, dtype=g.dtype)
+        T = self._linear(g, layers["tnet_fc"]).view(r, 3, 3) + torch.eye(3, dtype=g.dtype, device=g.device)
         # NMG.forward applies T^T to points as columns: rows p^T T.
         p = torch.bmm(points.to(dtype), T.to(dtype))
         f = self._run(p.permute(2, 0, 1).reshape(3, r * n), layers["mlp1"])

@@ -28,7 +28,7 @@ import fpsample
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hggd_sim.detectors.hggd.config import InferenceConfig, ModelConfig
+from hggd_sim.detectors.hggd.model_config import InferenceConfig, ModelConfig
 from hggd_sim.grasp.codec import GraspTuples, decode
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hggd_sim.detectors.hggd.config import ModelConfig
+from hggd_sim.detectors.hggd.model_config import ModelConfig
 
 HEAT_SIGMA_PX = 3.5
 HEAT_RADIUS_PX = 10

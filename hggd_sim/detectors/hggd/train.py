@@ -17,10 +17,11 @@ meets at inference, and it gives some of them its highest scores (a chord across
 novel large cup's base, from a centre on its edge). ``centre_pool = 48`` draws the 6 at
 random from the 48 best instead: the same cost, the inference distribution.
 
-With ``ghm_from`` (``--ghm-from``) the GHM is copied from a checkpoint and frozen, and only
-NMG trains: the NMG ablations are trained that way, on one shared heatmap. With ``init_from``
-(``--init-from``) every weight and the anchors start from a checkpoint, and the run trains on
-with a fresh optimiser and schedule (continued training, fine-tuning on new data).
+With ``ghm_from`` the GHM is copied from a checkpoint and frozen, and only NMG trains: the
+NMG ablations are trained that way, on one shared heatmap. With ``init_from`` every weight
+and the anchors start from a checkpoint, and the run trains on with a fresh optimiser and
+schedule (continued training, fine-tuning on new data). The settings come from a training
+file (:mod:`~hggd_sim.detectors.hggd.train_config`, ``train/*.toml``).
 
 Optimiser: AdamW (weight decay 1e-2), linear warm-up then cosine decay to 5 % of ``lr``,
 gradient clipping by value 1. On the CPU the forward passes run under bfloat16 autocast
@@ -33,25 +34,25 @@ slower). Every run folder holds:
   (seed, step), so a resumed run continues the same sequence);
 * ``model.pt``: the final weights only (what the ``hggd`` policy loads);
 * ``losses.csv``: one row per step; ``train-<first step>.rrd``: the same as rerun scalars;
-* ``train.json``: the configs, the data, the hardware and the wall time.
+* ``train.json``: the resolved configs, the data, the training file and overrides they came
+  from (``recipe``), the hardware and the wall time.
 """
 
 from __future__ import annotations
 
 import csv
 import math
-import platform
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from hggd_sim.atomic import atomic_write_json
-from hggd_sim.detectors.hggd.config import InferenceConfig, ModelConfig
 from hggd_sim.detectors.hggd.data import TrainView, ViewDataset
 from hggd_sim.detectors.hggd.losses import WEIGHTS, focal_loss, heatmap_loss, masked_smooth_l1
 from hggd_sim.detectors.hggd.model import (
@@ -62,6 +63,7 @@ from hggd_sim.detectors.hggd.model import (
     load_checkpoint,
     save_checkpoint,
 )
+from hggd_sim.detectors.hggd.model_config import InferenceConfig, ModelConfig
 from hggd_sim.detectors.hggd.regions import (
     Centres,
     gather_regions,
@@ -70,7 +72,8 @@ from hggd_sim.detectors.hggd.regions import (
     scene_cloud,
 )
 from hggd_sim.detectors.hggd.targets import one_hot_targets, region_targets
-from hggd_sim.errors import ConfigError, HggdSimError
+from hggd_sim.detectors.hggd.train_config import TrainConfig
+from hggd_sim.errors import HggdSimError
 
 LOSS_COLUMNS = (
     "step",
@@ -89,66 +92,6 @@ LOSS_COLUMNS = (
 
 #: The loss parts that train the GHM (left out of the total when it is frozen).
 GHM_LOSSES = ("heatmap", "theta_cls", "regression")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Training settings.
-
-    Attributes:
-        epochs: passes over the train split.
-        batch_size: views per step.
-        lr, weight_decay: AdamW.
-        warmup_steps: linear warm-up of the learning rate.
-        clip_value: gradients are clipped to +- this.
-        checkpoint_every: steps between ``last.pt`` writes.
-        k_center_train: predicted centres per view for NMG (the authors: 128).
-        centre_pool: if positive, those centres are drawn at random from the best
-            ``centre_pool`` predicted ones (inference takes 48); 0 takes the best.
-        gt_centres: label centres per view for NMG (see the module docstring).
-        shift_epochs: anchor shifting runs during this many first epochs.
-        bf16: bfloat16 autocast for the forward passes on the CPU.
-        seed: everything random derives from it.
-        max_steps: stop after this many steps in all (0: the epochs decide).
-        ghm_from: a checkpoint whose GHM is copied and frozen; only NMG trains (the GHM
-            losses are still logged, not optimised). This is how the NMG ablations are
-            trained: every variant gets the same heatmap and grid heads, so a difference
-            between them is the NMG module's alone.
-        init_from: a checkpoint whose weights and anchors the model starts from (all of it
-            trains, with a new optimiser and learning-rate schedule).
-    """
-
-    epochs: int = 3
-    batch_size: int = 4
-    lr: float = 2e-3
-    weight_decay: float = 1e-2
-    warmup_steps: int = 50
-    clip_value: float = 1.0
-    checkpoint_every: int = 100
-    k_center_train: int = 6
-    centre_pool: int = 0
-    gt_centres: int = 6
-    shift_epochs: int = 1
-    bf16: bool = True
-    seed: int = 0
-    max_steps: int = 0
-    ghm_from: str = ""
-    init_from: str = ""
-
-    def validate(self) -> None:
-        for name in ("epochs", "batch_size", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                raise ConfigError("", name, "must be at least 1")
-        if self.lr <= 0:
-            raise ConfigError("", "lr", "must be positive")
-        if self.k_center_train < 0 or self.gt_centres < 0:
-            raise ConfigError("", "k_center_train/gt_centres", "must be >= 0")
-        if self.centre_pool < 0:
-            raise ConfigError("", "centre_pool", f"must be >= 0, got {self.centre_pool}")
-        if self.shift_epochs < 0:
-            raise ConfigError("", "shift_epochs", "must be >= 0")
-        if self.ghm_from and self.init_from:
-            raise ConfigError("", "ghm_from/init_from", "give one of them, not both")
 
 
 @dataclass
@@ -303,12 +246,17 @@ def _freeze_ghm(model: HGGD, source: Path) -> None:
 
 
 def use_bf16(config: TrainConfig, device: torch.device) -> bool:
-    """bfloat16 autocast and channels-last images: on the CPU with ``config.bf16``.
+    """bfloat16 autocast and channels-last images: on the CPU where ``config.precision``
+    resolves to bf16.
 
     Float32 keeps the default layout: torch 2.13's CPU backward of the GHM's strided 1x1
     projection crashes in channels-last float32.
     """
-    return config.bf16 and device.type == "cpu"
+    from hggd_sim.detectors.hggd.compute import cpu_info
+
+    if device.type != "cpu":
+        return False
+    return config.precision == "bf16" or (config.precision == "auto" and cpu_info().native_bf16)
 
 
 def _lr_factor(step: int, total: int, warmup: int) -> float:
@@ -326,8 +274,14 @@ def train(
     device: str = "cpu",
     resume: bool = False,
     progress: bool = True,
+    recipe: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Train (or resume) a run in ``out``; returns the path of ``model.pt``."""
+    """Train (or resume) a run in ``out``; returns the path of ``model.pt``.
+
+    ``recipe``, the training file and overrides the settings came from
+    (:meth:`~hggd_sim.detectors.hggd.train_config.TrainRun.recipe`), is recorded in
+    ``train.json`` as it is given.
+    """
     import rerun as rr
     from tqdm import tqdm
 
@@ -339,7 +293,7 @@ def train(
             f"{out}: holds a run already; pass --resume to continue it or choose another --out"
         )
     if device == "cuda" and not torch.cuda.is_available():
-        raise HggdSimError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
+        raise HggdSimError("device 'cuda': no CUDA device is available (torch.cuda.is_available() is False)")
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     dataset = ViewDataset(data, "train", model_config)
@@ -352,6 +306,8 @@ def train(
     total_steps = steps_per_epoch * config.epochs
     if config.max_steps:
         total_steps = min(total_steps, config.max_steps)
+
+    from hggd_sim.detectors.hggd.compute import cpu_info
 
     model = HGGD(model_config).to(device)
     if config.ghm_from:
@@ -382,10 +338,12 @@ def train(
         "train": asdict(config),
         "model": model_config.to_json(),
         "device": device,
-        "hardware": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads",
+        "hardware": f"{cpu_info().describe()}, {torch.get_num_threads()} threads",
+        "precision": "bf16" if use_bf16(config, torch.device(device)) else "fp32",
         "torch": torch.__version__,
         "parameters": sum(p.numel() for p in model.parameters()),
         "trained_parameters": sum(p.numel() for p in trained),
+        "recipe": dict(recipe or {}),
     }
     new_csv = not (out / "losses.csv").exists() or step == 0
     if not new_csv:  # rows written after the checkpoint were lost with the kill: drop them
