@@ -15,7 +15,7 @@ from setuptools import find_namespace_packages, setup
 DATA = {
     "tasks": ["**/*.toml"],
     "policies": ["**/*.toml"],
-    "train": ["**/*.toml"],
+    "train": ["**/*.toml", "cards/*.train.json"],
     "assets": [
         "decompositions/*.npz",
         "checkpoints/*.pt",

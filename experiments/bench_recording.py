@@ -56,8 +56,9 @@ def chunks(path: Path) -> int:
         [sys.executable, "-m", "rerun", "rrd", "stats", str(path)], capture_output=True, text=True, check=True
     )
     text = out.stdout + out.stderr
-    m = re.search(r"([\d,_]+)\s+chunks", text) or re.search(r"chunks\D{0,20}([\d,_]+)", text, re.I)
-    return int(m.group(1).replace(",", "").replace("_", "")) if m else -1
+    m = re.search(r"num_chunks\s*=\s*([^\n]*)", text)  # digits grouped by thin spaces
+    digits = re.sub(r"\D", "", m.group(1)) if m else ""
+    return int(digits) if digits else -1
 
 
 def load_s(path: Path, repeats: int) -> float:

@@ -11,6 +11,7 @@ loads.
 from __future__ import annotations
 
 import os
+import warnings
 
 import numpy as np
 import torch
@@ -28,7 +29,11 @@ def _compile(module: torch.nn.Module, example: tuple, shapes: list | None, threa
     was_training = module.training
     module.eval()
     try:
-        with torch.no_grad():
+        # The trace warns where shapes become constants: the input size of GHM, which is
+        # fixed, and NMG's per-region sizes, which are the model's own.
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            warnings.filterwarnings("ignore", message=r".*torch\.jit\.trace", category=DeprecationWarning)
             kwargs = {"input": [ov.PartialShape(s) for s in shapes]} if shapes else {}
             model = ov.convert_model(module, example_input=example, **kwargs)
     finally:
