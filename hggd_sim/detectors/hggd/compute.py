@@ -62,11 +62,17 @@ def cpu_info() -> CpuInfo:
     import torch
 
     capability = torch.backends.cpu.get_cpu_capability()
-    amx = bool(torch.cpu._is_amx_tile_supported())
-    avx512_bf16 = bool(torch.cpu._is_avx512_bf16_supported())
+    amx = _cpu_flag(torch, "_is_amx_tile_supported")
+    avx512_bf16 = _cpu_flag(torch, "_is_avx512_bf16_supported")
     limit = os.environ.get("ONEDNN_MAX_CPU_ISA", "ALL").strip().upper() or "ALL"
     native = (amx or avx512_bf16) and capability.startswith("AVX512") and limit in _ONEDNN_BF16_ISAS
     return CpuInfo(cpu_name(), capability, amx, avx512_bf16, native)
+
+
+def _cpu_flag(torch, name: str) -> bool:
+    """One of torch's CPU feature checks (``torch.cpu._is_*``); False where this torch lacks it."""
+    check = getattr(torch.cpu, name, None)
+    return bool(check()) if callable(check) else False
 
 
 @dataclass(frozen=True)
