@@ -104,7 +104,7 @@ def main() -> None:
             n_views += 1
             if len(pred) == 0:
                 continue
-            free = collision_free(pred, geometry)
+            free = collision_free(pred, geometry, gripper=ROBOTIQ_2F85)
             T, width = pred.T_world_grasp, pred.width_m
             n_pred += len(pred)
             n_bad += int(np.count_nonzero(~free))
@@ -114,7 +114,9 @@ def main() -> None:
                 ok = np.ones(len(pred), dtype=bool)
                 for opening in openings:
                     boxes = shrunk(ROBOTIQ_2F85.boxes(opening), mm / 1000.0)
-                    hit = gripper_hull_collisions(T, width, geometry.hulls, names.TABLE_TOP_Z, boxes=boxes)
+                    hit = gripper_hull_collisions(
+                        T, width, geometry.hulls, names.TABLE_TOP_Z, boxes=boxes, gripper=ROBOTIQ_2F85
+                    )
                     ok &= hit.collision_free
                 free_if[mm] += int(np.count_nonzero(ok))
                 depth[f"{lo}-{mm} mm"] += int(np.count_nonzero(ok & ~cleared))
@@ -123,7 +125,7 @@ def main() -> None:
             touched = np.zeros((len(pred), len(ROBOTIQ_2F85.box_names)), dtype=bool)
             for opening in openings:
                 touched |= gripper_hull_collisions(
-                    T, width, geometry.hulls, names.TABLE_TOP_Z, opening_m=opening
+                    T, width, geometry.hulls, names.TABLE_TOP_Z, opening_m=opening, gripper=ROBOTIQ_2F85
                 ).colliding_boxes
             for g in np.flatnonzero(~free):
                 parts.update({part(ROBOTIQ_2F85.box_names[b]) for b in np.flatnonzero(touched[g])})
@@ -137,9 +139,11 @@ def main() -> None:
         f"CFR {1 - n_bad / max(n_pred, 1):.3f}, {elapsed:.0f} s"
     )
     print(f"\ncolliding predictions: {n_bad}")
-    rows = [("gripper part touching (a grasp may count for several)", parts),
-            ("deepest penetration (smallest shrink of every box that clears it)", depth),
-            ("where most of the touching samples lie along the view ray", where)]
+    rows = [
+        ("gripper part touching (a grasp may count for several)", parts),
+        ("deepest penetration (smallest shrink of every box that clears it)", depth),
+        ("where most of the touching samples lie along the view ray", where),
+    ]
     for title, counter in rows:
         print(f"\n{title}")
         keys = counter if counter is depth else sorted(counter, key=lambda key: -counter[key])

@@ -49,7 +49,7 @@ def main() -> None:
         load_policy(name) if name in available_policies() else PolicySpec(name, name)
         for name in sorted(DETECTORS)
     ]
-    detectors = {p.name: make_detector(p) for p in policies}
+    detectors = {p.name: make_detector(p, task.gripper_model) for p in policies}
     times: dict[str, list[float]] = {name: [] for name in detectors}
     first: dict[str, list[float]] = {name: [] for name in detectors}
     counts: dict[str, list[int]] = {name: [] for name in detectors}
@@ -61,7 +61,7 @@ def main() -> None:
         for name, detector in detectors.items():
             bind_if_privileged(detector, scene)
             for r in range(args.repeats):
-                det = run_detect(detector, obs, np.random.default_rng([args.seed, k, r]))
+                det = run_detect(detector, obs, np.random.default_rng([args.seed, k, r]), task.gripper_model)
                 (first if r == 0 else times)[name].append(det.detect_s)
                 counts[name].append(len(det.grasps))
                 if r > 0:

@@ -176,7 +176,7 @@ def bench(args: argparse.Namespace, cpu_class: str) -> None:
         except Exception as e:  # a runtime this machine lacks: say so, go on
             print(f"{name:<18}skipped: {e}")
             continue
-        detector = PostProcessedDetector(raw, policy.pipeline)
+        detector = PostProcessedDetector(raw, policy.pipeline, task.gripper_model)
         gflop = gflop or nmg_gflop(raw.model)
         if name == "openvino-int8":
             try:
@@ -186,9 +186,11 @@ def bench(args: argparse.Namespace, cpu_class: str) -> None:
                 continue
         totals, stages, counts = [], {s: [] for s in STAGES}, []
         for i, obs in enumerate(observations):
-            run_detect(detector, obs, np.random.default_rng([args.seed, i, 0]))
+            run_detect(detector, obs, np.random.default_rng([args.seed, i, 0]), task.gripper_model)
             for r in range(args.repeats):
-                d = run_detect(detector, obs, np.random.default_rng([args.seed, i, r + 1]))
+                d = run_detect(
+                    detector, obs, np.random.default_rng([args.seed, i, r + 1]), task.gripper_model
+                )
                 totals.append(d.detect_s)
                 counts.append(len(d.grasps))
                 for s in DETECTOR_STAGES:

@@ -46,12 +46,12 @@ def main() -> None:
 
     t = time.perf_counter()
     for obj in scene.objects:
-        object_grasps(obj, config.sampling, config.sample_seed)
+        object_grasps(obj, config.sampling, config.sample_seed, gripper=task.gripper_model)
     warm_s = time.perf_counter() - t
     clear_object_grasp_cache()  # the scene timing below reads the disk cache, as a fresh worker would
 
     t = time.perf_counter()
-    labels = scene_labels(scene, config)
+    labels = scene_labels(scene, config, gripper=task.gripper_model)
     labels_s = time.perf_counter() - t
 
     rng = np.random.default_rng(args.seed)

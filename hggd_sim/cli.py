@@ -137,7 +137,6 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_eval_offline(args: argparse.Namespace) -> int:
-    from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
     from hggd_sim.labels.evaluate import evaluate_offline
 
     report = evaluate_offline(Path(args.data), args.split, args.policy, seed=args.seed)
@@ -149,10 +148,10 @@ def cmd_eval_offline(args: argparse.Namespace) -> int:
     print(f"  CR {m.cr:.3f}   CFR {m.cfr:.3f}   AS {m.as_:.3f}   ({m.n_predictions} predictions)")
     for k, c in zip(report.ks, report.curves, strict=True):
         print(f"  top-{k:<4d} CR {c.cr:.3f}  CFR {c.cfr:.3f}  AS {c.as_:.3f}")
-    if report.labels_gripper != ROBOTIQ_2F85.digest:
+    if report.labels_gripper != report.gripper:
         print(
             f"  note: the labels were made with gripper model {report.labels_gripper}, CFR is judged "
-            f"with this version's {ROBOTIQ_2F85.digest} (regenerate the split to compare CR)"
+            f"with this version's {report.gripper} (regenerate the split to compare CR)"
         )
     return 0
 

@@ -7,6 +7,8 @@ from pathlib import Path
 
 from hggd_sim.config import from_table, read_toml, spec_path
 from hggd_sim.errors import ConfigError
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.grasp.grippers import DEFAULT_GRIPPER, gripper_by_name
 from hggd_sim.paths import TASKS_DIR
 from hggd_sim.protocol.success import SuccessRule
 from hggd_sim.scene.recipe import SceneRecipe
@@ -47,6 +49,8 @@ class TaskSpec:
         description: one line for reports.
         scene: how scenes are built.
         episode: the episode rules.
+        gripper: the gripper on the arm, a name in :data:`hggd_sim.grasp.grippers.GRIPPERS`;
+            its model (:attr:`gripper_model`) is what every check and the executor use.
         source: the file it was loaded from.
     """
 
@@ -54,7 +58,16 @@ class TaskSpec:
     description: str = ""
     scene: SceneRecipe = field(default_factory=SceneRecipe)
     episode: EpisodeRules = field(default_factory=EpisodeRules)
+    gripper: str = DEFAULT_GRIPPER
     source: str = ""
+
+    def validate(self) -> None:
+        gripper_by_name(self.gripper)
+
+    @property
+    def gripper_model(self) -> GripperModel:
+        """The model of the task's gripper."""
+        return gripper_by_name(self.gripper, self.source)
 
     def with_objects(self, objects: str) -> TaskSpec:
         """The same task with another object set (``--objects``)."""

@@ -13,7 +13,7 @@ import pytest
 import trimesh
 
 from hggd_sim.detectors.antipodal import AntipodalDetector, AntipodalSettings
-from hggd_sim.detectors.base import run_detect
+from hggd_sim.detectors.base import DetectorError, run_detect
 from hggd_sim.detectors.filters import ExecutionLimits, angle_from_vertical
 from hggd_sim.detectors.registry import load_policy, make_detector
 from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
@@ -57,7 +57,7 @@ def _policy_grasps(obs, rng, max_approach_deg: float | None = None):
         stages = tuple(narrow if s.name == narrow.name else s for s in policy.pipeline.stages)
         assert narrow in stages
         policy = replace(policy, pipeline=replace(policy.pipeline, stages=stages))
-    return run_detect(make_detector(policy), obs, rng).grasps
+    return run_detect(make_detector(policy), obs, rng, ROBOTIQ_2F85).grasps
 
 
 def test_best_grasp_closes_across_two_box_faces(box_scene):
@@ -85,7 +85,12 @@ def test_box_grasps_are_collision_free_against_the_true_box(box_scene):
     assert len(g) >= 5
     hulls = HullSet.from_vertices(scene.object_hulls_world(0))
     free = gripper_hull_collisions(
-        g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z, opening_m=ROBOTIQ_2F85.max_width_m
+        g.T_world_grasp,
+        g.width_m,
+        hulls,
+        TABLE_TOP_Z,
+        opening_m=ROBOTIQ_2F85.max_width_m,
+        gripper=ROBOTIQ_2F85,
     )
     assert free.collision_free[:5].all()
     assert free.collision_free.mean() >= 0.8
@@ -102,6 +107,9 @@ def test_an_empty_table_gives_no_grasp(box_scene):
     _, obs = box_scene
     far_away = ExecutionLimits(workspace_xy_m=((0.55, 0.55), (0.65, 0.55), (0.65, 0.65), (0.55, 0.65)))
     detector = AntipodalDetector(AntipodalSettings(limits=far_away))
+    with pytest.raises(DetectorError, match="bind_gripper"):
+        detector.detect(obs, np.random.default_rng(0))
+    detector.bind_gripper(ROBOTIQ_2F85)
     g = detector.detect(obs, np.random.default_rng(0))
     assert len(g) == 0
     assert set(detector.last_timings) >= {"cloud", "candidates"}

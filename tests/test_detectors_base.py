@@ -16,6 +16,7 @@ from hggd_sim.detectors.base import (
     validate_grasps,
 )
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.render.observation import Observation
 
 
@@ -53,7 +54,7 @@ def test_only_privileged_detectors_receive_the_scene_and_segmentation():
     plain, privileged = _Recorder(False), _Recorder(True)
     for detector in (plain, privileged):
         bind_if_privileged(detector, scene)
-        run_detect(detector, _obs(), np.random.default_rng(0))
+        run_detect(detector, _obs(), np.random.default_rng(0), ROBOTIQ_2F85)
     assert plain.bound is None and privileged.bound is scene
     assert plain.seen[0].segmentation is None
     assert privileged.seen[0].segmentation is not None
@@ -78,8 +79,8 @@ def test_a_privileged_detector_without_bind_scene_is_refused():
 
 
 def test_validate_accepts_a_good_batch_and_an_empty_one():
-    validate_grasps(_grasps())
-    validate_grasps(Grasps.empty())
+    validate_grasps(_grasps(), ROBOTIQ_2F85)
+    validate_grasps(Grasps.empty(), ROBOTIQ_2F85)
 
 
 @pytest.mark.parametrize(
@@ -99,7 +100,7 @@ def test_validate_rejects_bad_batches(corrupt, message):
     T, w, s = g.T_world_grasp.copy(), g.width_m.copy(), g.score.copy()
     corrupt(T, w, s)
     with pytest.raises(DetectorError, match=message):
-        validate_grasps(Grasps(T, w, s), "test")
+        validate_grasps(Grasps(T, w, s), ROBOTIQ_2F85, "test")
 
 
 def test_run_detect_rejects_a_non_grasps_result():
@@ -108,7 +109,7 @@ def test_run_detect_rejects_a_non_grasps_result():
             return [1, 2, 3]
 
     with pytest.raises(DetectorError, match="must return Grasps"):
-        run_detect(Wrong(False), _obs(), np.random.default_rng(0))
+        run_detect(Wrong(False), _obs(), np.random.default_rng(0), ROBOTIQ_2F85)
 
 
 def test_stage_timer_accumulates_per_stage():

@@ -67,11 +67,11 @@ def test_execution_mask_cone_and_workspace():
 
 def test_lowest_fingertip_of_a_top_down_grasp():
     T = _grasp(TOP_DOWN, [0.0, 0.0, 0.05])
-    z = lowest_fingertip_z(T, 0.03)
+    z = lowest_fingertip_z(T, 0.03, ROBOTIQ_2F85)
     np.testing.assert_allclose(z, 0.05 - ROBOTIQ_2F85.fingertip_x_m(0.03), atol=1e-12)
     # Tilted about the closing axis, the pad's height (grasp z) dips too.
     tilted = Rotation.from_euler("y", 30, degrees=True).as_matrix() @ TOP_DOWN
-    z30 = lowest_fingertip_z(_grasp(tilted, [0.0, 0.0, 0.05]), 0.03)
+    z30 = lowest_fingertip_z(_grasp(tilted, [0.0, 0.0, 0.05]), 0.03, ROBOTIQ_2F85)
     expected = (
         0.05
         - np.cos(np.radians(30)) * ROBOTIQ_2F85.fingertip_x_m(0.03)
@@ -83,9 +83,9 @@ def test_lowest_fingertip_of_a_top_down_grasp():
 def test_lift_moves_a_low_grasp_just_clear():
     limits = ExecutionLimits(table_clearance_m=0.003)
     T = _grasp(TOP_DOWN, [0.0, 0.0, 0.012])  # a 24 mm tall object grasped at mid-height
-    moved, ok = lift_to_clear_table(T, 0.03, limits)
+    moved, ok = lift_to_clear_table(T, 0.03, limits, ROBOTIQ_2F85)
     assert ok[0]
-    np.testing.assert_allclose(lowest_fingertip_z(moved, 0.03), 0.003, atol=1e-12)
+    np.testing.assert_allclose(lowest_fingertip_z(moved, 0.03, ROBOTIQ_2F85), 0.003, atol=1e-12)
     np.testing.assert_allclose(moved[0, :2, 3], [0.0, 0.0])  # straight back along the approach
     assert moved[0, 2, 3] > 0.012
     np.testing.assert_array_equal(T[0, 2, 3], 0.012)  # the input is left alone
@@ -96,7 +96,7 @@ def test_lift_refuses_what_would_slip_off_the_pads_or_cannot_rise():
     deep = _grasp(TOP_DOWN, [0.0, 0.0, -0.01])  # would need more than the tip reach
     side = _grasp(HORIZONTAL, [0.0, 0.0, 0.005])  # horizontal: moving back does not rise
     high = _grasp(TOP_DOWN, [0.0, 0.0, 0.08])
-    T, ok = lift_to_clear_table(np.concatenate([deep, side, high]), 0.03, limits)
+    T, ok = lift_to_clear_table(np.concatenate([deep, side, high]), 0.03, limits, ROBOTIQ_2F85)
     np.testing.assert_array_equal(ok, [False, False, True])
     np.testing.assert_array_equal(T[2], high[0])
 
@@ -106,9 +106,12 @@ def test_lift_refuses_what_would_slip_off_the_pads_or_cannot_rise():
 def test_lifted_grasps_always_clear_the_table(tilt_deg, yaw_deg, z, contact):
     limits = ExecutionLimits()
     R = Rotation.from_euler("zy", [yaw_deg, tilt_deg], degrees=True).as_matrix() @ TOP_DOWN
-    T, ok = lift_to_clear_table(_grasp(R, [0.0, 0.0, z]), contact, limits)
+    T, ok = lift_to_clear_table(_grasp(R, [0.0, 0.0, z]), contact, limits, ROBOTIQ_2F85)
     if ok[0]:
-        assert lowest_fingertip_z(T, contact)[0] >= limits.table_top_z + limits.table_clearance_m - 1e-12
+        assert (
+            lowest_fingertip_z(T, contact, ROBOTIQ_2F85)[0]
+            >= limits.table_top_z + limits.table_clearance_m - 1e-12
+        )
         back = -(T[0, :3, 3] - [0.0, 0.0, z]) @ R[:, 0]  # how far it moved back along the approach
         assert -1e-12 <= back <= ROBOTIQ_2F85.fingertip_x_m(contact) - limits.pad_contact_margin_m + 1e-12
 
@@ -121,7 +124,7 @@ def test_table_free_checks_the_whole_gripper_open_and_at_width():
     )
     # Upright at 3 cm clears the table; at 1 cm the pads dip under it; tilted 60 degrees about
     # the approach, the open fingers' outer links (74 mm out) reach below.
-    np.testing.assert_array_equal(table_free(T, 0.03, limits), [True, False, False])
+    np.testing.assert_array_equal(table_free(T, 0.03, limits, ROBOTIQ_2F85), [True, False, False])
 
 
 def test_table_height_is_the_lowest_box_point_and_moves_with_the_grasp():
@@ -133,22 +136,22 @@ def test_table_height_is_the_lowest_box_point_and_moves_with_the_grasp():
     # Straight down, the lowest point is the lowest box corner along the approach (-x).
     both = (ROBOTIQ_2F85.boxes(0.03), ROBOTIQ_2F85.boxes(ROBOTIQ_2F85.max_width_m))
     reach = max((b.center[:, 0] + b.half_extent[:, 0]).max() for b in both)
-    assert table_height_m(T, 0.03, limits)[0] == pytest.approx(0.03 - reach)
+    assert table_height_m(T, 0.03, limits, ROBOTIQ_2F85)[0] == pytest.approx(0.03 - reach)
     # Random poses: the sign agrees with the exact box-table test, and a move by d adds d_z.
     rng = np.random.default_rng(1)
     R = Rotation.random(200, random_state=1).as_matrix()
     z = limits.table_top_z + rng.uniform(0, 0.12, 200)
     T = np.concatenate([_grasp(r, [0, 0, zz]) for r, zz in zip(R, z)])
-    height = table_height_m(T, 0.05, limits)
-    hits = gripper_hull_collisions(T, 0.05, [], limits.table_top_z).hits_table
+    height = table_height_m(T, 0.05, limits, ROBOTIQ_2F85)
+    hits = gripper_hull_collisions(T, 0.05, [], limits.table_top_z, gripper=ROBOTIQ_2F85).hits_table
     hits |= gripper_hull_collisions(
-        T, 0.05, [], limits.table_top_z, opening_m=ROBOTIQ_2F85.max_width_m
+        T, 0.05, [], limits.table_top_z, opening_m=ROBOTIQ_2F85.max_width_m, gripper=ROBOTIQ_2F85
     ).hits_table
     np.testing.assert_array_equal(height > 0, ~hits)
     assert 0 < hits.sum() < 200
     moved = T.copy()
     moved[:, :3, 3] += [0.01, -0.02, 0.015]
-    np.testing.assert_allclose(table_height_m(moved, 0.05, limits), height + 0.015)
+    np.testing.assert_allclose(table_height_m(moved, 0.05, limits, ROBOTIQ_2F85), height + 0.015)
 
 
 @pytest.mark.parametrize(

@@ -16,9 +16,11 @@ def test_points_in_each_box_count_and_points_between_the_jaws_do_not():
     boxes = ROBOTIQ_2F85.boxes(0.085)
     centers_world = boxes.center @ TOP_DOWN.T + T[:3, 3]
     between = T[:3, 3] + np.array([0.0, 0.02, -0.01])  # grasp frame (0.01, 0.02, 0): inside the jaws
-    counts = gripper_box_point_counts(T[None], 0.085, np.vstack([centers_world, between]))
+    counts = gripper_box_point_counts(
+        T[None], 0.085, np.vstack([centers_world, between]), gripper=ROBOTIQ_2F85
+    )
     assert counts[0] == len(ROBOTIQ_2F85.box_names)
-    assert gripper_box_point_counts(T[None], 0.085, between[None])[0] == 0
+    assert gripper_box_point_counts(T[None], 0.085, between[None], gripper=ROBOTIQ_2F85)[0] == 0
 
 
 def test_the_open_fingers_reach_further_out_than_the_pads():
@@ -26,11 +28,13 @@ def test_the_open_fingers_reach_further_out_than_the_pads():
     # 60 mm out along the closing axis, 45 mm behind the pinch point: in the open gripper's
     # follower link near its top, well outside the pad (ends 50.5 mm out).
     point = np.array([[0.0, 0.060, 0.045]])
-    assert gripper_box_point_counts(T, 0.085, point)[0] == 1
-    assert gripper_box_point_counts(T, 0.02, point)[0] == 0  # closed, the links are inside
+    assert gripper_box_point_counts(T, 0.085, point, gripper=ROBOTIQ_2F85)[0] == 1
+    assert (
+        gripper_box_point_counts(T, 0.02, point, gripper=ROBOTIQ_2F85)[0] == 0
+    )  # closed, the links are inside
     # 65 mm out beside the fingertips (10 mm behind the pinch point): the follower is at most
     # 57 mm out there; a single box around the whole link counted this point.
-    assert gripper_box_point_counts(T, 0.085, np.array([[0.0, 0.065, 0.010]]))[0] == 0
+    assert gripper_box_point_counts(T, 0.085, np.array([[0.0, 0.065, 0.010]]), gripper=ROBOTIQ_2F85)[0] == 0
 
 
 def test_matches_a_brute_force_count():
@@ -40,7 +44,7 @@ def test_matches_a_brute_force_count():
     R[np.linalg.det(R) < 0, :, 0] *= -1
     T = make_T(R, rng.uniform(-0.05, 0.05, (5, 3)))
     widths = np.array([0.0, 0.02, 0.05, 0.07, 0.085])
-    counts = gripper_box_point_counts(T, widths, points, grasps_per_batch=2)
+    counts = gripper_box_point_counts(T, widths, points, grasps_per_batch=2, gripper=ROBOTIQ_2F85)
     for i in range(5):
         q = (points - T[i, :3, 3]) @ T[i, :3, :3]
         b = ROBOTIQ_2F85.boxes(widths[i])
@@ -49,7 +53,9 @@ def test_matches_a_brute_force_count():
     assert counts.sum() > 0
     # Only the fingers, each grown by 5 mm on every side.
     fingers = [ROBOTIQ_2F85.box_names.index(name) for name in FINGER_BOXES]
-    grown = gripper_box_point_counts(T, widths, points, names=FINGER_BOXES, inflate_m=0.005)
+    grown = gripper_box_point_counts(
+        T, widths, points, names=FINGER_BOXES, inflate_m=0.005, gripper=ROBOTIQ_2F85
+    )
     for i in range(5):
         q = (points - T[i, :3, 3]) @ T[i, :3, :3]
         b = ROBOTIQ_2F85.boxes(widths[i])
@@ -80,7 +86,7 @@ def _depth(top_z: float, half_width_m: float | None = None) -> np.ndarray:
 def test_fingers_just_behind_the_seen_surface_are_in_the_object():
     def hidden(centre_z, depth, width=0.04):
         T = make_T(DOWN, [0.0, 0.0, centre_z])[None]
-        return occluded_finger_points(T, width, depth, K, T_WC, band_m=0.025)[0]
+        return occluded_finger_points(T, width, depth, K, T_WC, band_m=0.025, gripper=ROBOTIQ_2F85)[0]
 
     top = _depth(0.3)
     assert hidden(0.29, top) > 0  # the pads reach 1-2.4 cm under the top: inside the box

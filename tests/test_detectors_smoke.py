@@ -60,7 +60,7 @@ def detections(pile):
     for name in sorted(DETECTORS):
         detector = make_detector(_policy(name))
         bind_if_privileged(detector, scene)
-        calls = [run_detect(detector, obs, np.random.default_rng(seed)) for seed in (7, 7, 8)]
+        calls = [run_detect(detector, obs, np.random.default_rng(seed), ROBOTIQ_2F85) for seed in (7, 7, 8)]
         out[name] = (detector, calls)
     return out
 
@@ -118,9 +118,16 @@ def test_oracle_grasps_are_collision_free_on_active_objects(pile, detections):
     assert set(g.object_ids()) <= set(active)
     assert len(set(g.object_ids())) >= 3  # several objects, not one crowded spot
     hulls = HullSet.from_vertices([h for i in active for h in scene.object_hulls_world(i)])
-    assert gripper_hull_collisions(g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z).collision_free.all()
+    assert gripper_hull_collisions(
+        g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z, gripper=ROBOTIQ_2F85
+    ).collision_free.all()
     opened = gripper_hull_collisions(
-        g.T_world_grasp, g.width_m, hulls, TABLE_TOP_Z, opening_m=ROBOTIQ_2F85.max_width_m
+        g.T_world_grasp,
+        g.width_m,
+        hulls,
+        TABLE_TOP_Z,
+        opening_m=ROBOTIQ_2F85.max_width_m,
+        gripper=ROBOTIQ_2F85,
     )
     assert opened.collision_free.all()
     assert np.degrees(angle_from_vertical(g.T_world_grasp)).max() <= 60.0 + 1e-6

@@ -19,6 +19,7 @@ from dm_env import StepType, test_utils  # noqa: E402
 
 from hggd_sim.env import NO_GRASP, ClutterEnv, action_to_grasps, grasp_action, observation_from  # noqa: E402
 from hggd_sim.env.action import ActionError  # noqa: E402
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85  # noqa: E402
 from hggd_sim.protocol.store import episode_seed  # noqa: E402
 from hggd_sim.transforms import make_T, quat_wxyz_to_matrix  # noqa: E402
 
@@ -35,22 +36,22 @@ def test_action_round_trips_a_grasp_and_refuses_bad_fields():
     q = rng.normal(size=4)
     T = make_T(quat_wxyz_to_matrix(q / np.linalg.norm(q)), [0.05, -0.1, 0.04])
     a = grasp_action(T, 0.06)
-    g = action_to_grasps(a)
+    g = action_to_grasps(a, ROBOTIQ_2F85)
     assert len(g) == 1 and g.width_m[0] == 0.06
     np.testing.assert_allclose(g.T_world_grasp[0], T, atol=1e-12)
     # A quaternion of any scale is the same rotation; a zero one is "no grasp".
     scaled = a.copy()
     scaled[3:7] *= 0.3
-    np.testing.assert_allclose(action_to_grasps(scaled).T_world_grasp[0], T, atol=1e-12)
-    assert len(action_to_grasps(NO_GRASP)) == 0
+    np.testing.assert_allclose(action_to_grasps(scaled, ROBOTIQ_2F85).T_world_grasp[0], T, atol=1e-12)
+    assert len(action_to_grasps(NO_GRASP, ROBOTIQ_2F85)) == 0
     wide = a.copy()
     wide[7] = 0.2
     with pytest.raises(ActionError, match="'width_m'"):
-        action_to_grasps(wide)
+        action_to_grasps(wide, ROBOTIQ_2F85)
     with pytest.raises(ActionError, match="'x'"):
-        action_to_grasps(np.r_[np.nan, a[1:]])
+        action_to_grasps(np.r_[np.nan, a[1:]], ROBOTIQ_2F85)
     with pytest.raises(ActionError, match="8 values"):
-        action_to_grasps(a[:7])
+        action_to_grasps(a[:7], ROBOTIQ_2F85)
 
 
 # dm_env's own suite ----------------------------------------------------------------------

@@ -8,12 +8,12 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from hggd_sim.grasp.frames import (
-    T_BASE_GRASP,
     T_PINCH_GRASP,
     flip_symmetric,
     grasp_pose_from_pinch,
     pinch_pose_from_grasp,
 )
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.transforms import make_T
 
 
@@ -31,7 +31,10 @@ def test_axes_map_as_documented():
     assert np.linalg.det(R) == 1.0
     np.testing.assert_allclose(T_PINCH_GRASP[:3, 3], 0.0)
     # The grasp origin is 0.145 m along the 2F-85 base's +z.
-    np.testing.assert_allclose(T_BASE_GRASP[:3, 3], [0, 0, 0.145])
+    np.testing.assert_allclose(ROBOTIQ_2F85.T_base_grasp()[:3, 3], [0, 0, 0.145])
+    np.testing.assert_allclose(
+        ROBOTIQ_2F85.T_grasp_base() @ ROBOTIQ_2F85.T_base_grasp(), np.eye(4), atol=1e-15
+    )
 
 
 def test_pinch_pose_places_pinch_z_along_the_approach():

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hggd_sim.grasp.frames import T_GRASP_BASE
 from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.transforms import apply
 
@@ -82,7 +81,7 @@ def _collision_vertices_in_grasp(mujoco, model, data) -> dict[str, np.ndarray]:
         world = local @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
         in_base = (world - p_wb) @ R_wb
         body = model.body(model.geom_bodyid[g]).name
-        out.setdefault(body, []).append(apply(T_GRASP_BASE, in_base))
+        out.setdefault(body, []).append(apply(ROBOTIQ_2F85.T_grasp_base(), in_base))
     return {k: np.vstack(v) for k, v in out.items()}
 
 

@@ -41,7 +41,7 @@ def _cube_points(center, size, n=2000, seed=0) -> np.ndarray:
 def test_point_cloud_grasp_around_a_small_cube_is_free_with_points_between():
     cube = _cube_points([0, 0, 0.02], 0.03)  # 3 cm cube
     T = _top_down([0, 0, 0.02])[None]
-    res = point_cloud_collisions(T, 0.06, cube, FingerBoxSpec(tip_x_m=0.01))
+    res = point_cloud_collisions(T, 0.06, cube, FingerBoxSpec(tip_x_m=0.01), gripper=ROBOTIQ_2F85)
     assert res.collision_free[0]
     # Points between: |y| <= 3 cm covers the cube's y span, x in [-3, 1] cm, |z| <= 5 mm.
     q = cube - [0, 0, 0.02]
@@ -69,7 +69,7 @@ def test_point_cloud_regions_each_cause_a_collision():
         "between": ([-0.02, 0.0, 0.0], True),
     }
     for name, (q, free) in cases.items():
-        res = point_cloud_collisions(T, width, (to_world @ q)[None], spec)
+        res = point_cloud_collisions(T, width, (to_world @ q)[None], spec, gripper=ROBOTIQ_2F85)
         assert res.collision_free[0] == free, name
         assert res.points_between[0] == (1 if name == "between" else 0), name
 
@@ -81,18 +81,20 @@ def test_point_cloud_batch_matches_single_grasps_and_2f85_spec(monkeypatch):
     widths = rng.uniform(0.02, 0.085, 50)
     points = rng.uniform(-0.1, 0.1, (300, 3))
     for spec in (FingerBoxSpec(), FingerBoxSpec.for_gripper(ROBOTIQ_2F85)):
-        batch = point_cloud_collisions(T, widths, points, spec, grasps_per_batch=7)
+        batch = point_cloud_collisions(T, widths, points, spec, grasps_per_batch=7, gripper=ROBOTIQ_2F85)
         for i in range(0, 50, 7):
-            one = point_cloud_collisions(T[i : i + 1], widths[i], points, spec)
+            one = point_cloud_collisions(T[i : i + 1], widths[i], points, spec, gripper=ROBOTIQ_2F85)
             assert one.collision_free[0] == batch.collision_free[i]
             assert one.points_between[0] == batch.points_between[i]
         assert 0 < batch.collision_free.sum() < 50
     # A large cloud gets smaller batches (at most PAIRS_PER_BATCH pairs): the same answers.
     monkeypatch.setattr(gripper_collision, "PAIRS_PER_BATCH", 2 * len(points))
-    capped = point_cloud_collisions(T, widths, points, FingerBoxSpec.for_gripper(ROBOTIQ_2F85))
+    capped = point_cloud_collisions(
+        T, widths, points, FingerBoxSpec.for_gripper(ROBOTIQ_2F85), gripper=ROBOTIQ_2F85
+    )
     np.testing.assert_array_equal(capped.collision_free, batch.collision_free)
     np.testing.assert_array_equal(capped.points_between, batch.points_between)
-    empty = point_cloud_collisions(np.zeros((0, 4, 4)), 0.05, points)
+    empty = point_cloud_collisions(np.zeros((0, 4, 4)), 0.05, points, gripper=ROBOTIQ_2F85)
     assert empty.collision_free.shape == (0,)
 
 
@@ -104,12 +106,14 @@ def test_point_cloud_shifts_match_the_moved_grasps():
     points = rng.uniform(-0.08, 0.08, (120, 3))
     shifts = np.array([[0.0, 0.0], [-0.005, 0.0], [0.0, 0.01], [-0.01, -0.005]])
     spec = FingerBoxSpec.for_gripper(ROBOTIQ_2F85)
-    both = point_cloud_collisions(T, widths, points, spec, grasps_per_batch=9, shifts_m=shifts)
+    both = point_cloud_collisions(
+        T, widths, points, spec, grasps_per_batch=9, shifts_m=shifts, gripper=ROBOTIQ_2F85
+    )
     assert both.collision_free.shape == both.points_between.shape == (40, 4)
     for k, (dx, dy) in enumerate(shifts):
         moved = T.copy()
         moved[:, :3, 3] += dx * T[:, :3, 0] + dy * T[:, :3, 1]
-        one = point_cloud_collisions(moved, widths, points, spec)
+        one = point_cloud_collisions(moved, widths, points, spec, gripper=ROBOTIQ_2F85)
         np.testing.assert_array_equal(both.collision_free[:, k], one.collision_free)
         np.testing.assert_array_equal(both.points_between[:, k], one.points_between)
     # The moves change the answers, so the test above compares something.
@@ -130,18 +134,18 @@ def _grasp_on_box(width, depth=0.0):
 
 def test_gripper_around_a_box_collides_only_when_it_should():
     T, width, hulls = _grasp_on_box(0.05)
-    assert gripper_hull_collisions(T, width, hulls, table_top_z=0.0).collision_free[0]
+    assert gripper_hull_collisions(T, width, hulls, table_top_z=0.0, gripper=ROBOTIQ_2F85).collision_free[0]
     # Too narrow: the pads sit inside the box.
-    res = gripper_hull_collisions(T, 0.035, hulls, table_top_z=0.0)
+    res = gripper_hull_collisions(T, 0.035, hulls, table_top_z=0.0, gripper=ROBOTIQ_2F85)
     assert not res.collision_free[0]
     assert set(np.flatnonzero(res.colliding_boxes[0])) >= set(ROBOTIQ_2F85.pad_boxes)
     # Too deep: the palm face (55 mm behind the centre) reaches the box top (1 cm above).
     T_deep, _, _ = _grasp_on_box(0.05, depth=0.046)  # palm face 1 mm below the top
-    res = gripper_hull_collisions(T_deep, 0.05, hulls)
+    res = gripper_hull_collisions(T_deep, 0.05, hulls, gripper=ROBOTIQ_2F85)
     assert not res.collision_free[0]
     assert res.colliding_boxes[0, ROBOTIQ_2F85.box_names.index("palm_top")]
     # Fully open for the approach: the pads clear the box as well.
-    assert gripper_hull_collisions(T, 0.05, hulls, opening_m=0.085).collision_free[0]
+    assert gripper_hull_collisions(T, 0.05, hulls, opening_m=0.085, gripper=ROBOTIQ_2F85).collision_free[0]
 
 
 def test_broad_phase_drops_no_contact():
@@ -150,7 +154,7 @@ def test_broad_phase_drops_no_contact():
     n = 60
     T = make_T(Rotation.random(n, random_state=rng).as_matrix(), rng.uniform(-0.15, 0.15, (n, 3)))
     width = rng.uniform(0.0, 0.085, n)
-    res = gripper_hull_collisions(T, width, hulls)
+    res = gripper_hull_collisions(T, width, hulls, gripper=ROBOTIQ_2F85)
     boxes = ROBOTIQ_2F85.boxes(width)
     hull_set = HullSet.from_vertices(hulls)
     n_boxes = len(ROBOTIQ_2F85.box_names)
@@ -167,16 +171,20 @@ def test_broad_phase_drops_no_contact():
 def test_table_plane():
     # Approach straight down; the fingertips are 4.5-17.7 mm ahead of the centre.
     T = _top_down([0.3, 0.0, 0.02])[None]
-    assert gripper_hull_collisions(T, 0.085, [], table_top_z=0.0).collision_free[0]
-    res = gripper_hull_collisions(T, 0.085, [], table_top_z=0.016)
+    assert gripper_hull_collisions(T, 0.085, [], table_top_z=0.0, gripper=ROBOTIQ_2F85).collision_free[0]
+    res = gripper_hull_collisions(T, 0.085, [], table_top_z=0.016, gripper=ROBOTIQ_2F85)
     assert res.hits_table[0] and not res.collision_free[0]
     # Closed to 1 cm the tips advance past 1.6 cm and reach the table at 0.
-    res = gripper_hull_collisions(T, 0.01, [], table_top_z=0.003)
+    res = gripper_hull_collisions(T, 0.01, [], table_top_z=0.003, gripper=ROBOTIQ_2F85)
     assert res.hits_table[0]
     # Approaching horizontally 10 cm above the table: clear.
     R = np.column_stack([[1, 0, 0], [0, 1, 0], [0, 0, 1]])
-    assert gripper_hull_collisions(make_T(R, [0, 0, 0.1])[None], 0.05, [], 0.0).collision_free[0]
-    assert not gripper_hull_collisions(make_T(R, [0, 0, 0.03])[None], 0.05, [], 0.0).collision_free[0]
+    assert gripper_hull_collisions(
+        make_T(R, [0, 0, 0.1])[None], 0.05, [], 0.0, gripper=ROBOTIQ_2F85
+    ).collision_free[0]
+    assert not gripper_hull_collisions(
+        make_T(R, [0, 0, 0.03])[None], 0.05, [], 0.0, gripper=ROBOTIQ_2F85
+    ).collision_free[0]
 
 
 def test_hull_check_speed_2000_grasps_60_hulls():
@@ -191,7 +199,9 @@ def test_hull_check_speed_2000_grasps_60_hulls():
         rng.uniform([-0.2, -0.2, 0.02], [0.2, 0.2, 0.15], (n, 3)),
     )
     start = time.perf_counter()
-    res = gripper_hull_collisions(T, rng.uniform(0.02, 0.085, n), hull_set, table_top_z=0.0)
+    res = gripper_hull_collisions(
+        T, rng.uniform(0.02, 0.085, n), hull_set, table_top_z=0.0, gripper=ROBOTIQ_2F85
+    )
     elapsed = time.perf_counter() - start
     assert res.colliding_hulls.shape == (n, 60)
     assert elapsed < 3.0, f"{elapsed:.2f} s"  # about 0.5 s measured on 2 shared cores

@@ -15,6 +15,7 @@ from hggd_sim.grasp.mesh_antipodal import (
     score_from_mu,
 )
 from hggd_sim.grasp.raycast import SegmentCaster
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.transforms import make_T
 
 EXTENTS = np.array([0.05, 0.07, 0.12])  # the 12 cm side is wider than the gripper opens
@@ -76,7 +77,7 @@ def test_grasps_that_hold_nothing_score_zero(box):
 
 
 def test_sampling_on_a_box_closes_along_face_normals(box):
-    res = sample_antipodal_grasps(box, [box.vertices], np.random.default_rng(3))
+    res = sample_antipodal_grasps(box, [box.vertices], np.random.default_rng(3), gripper=ROBOTIQ_2F85)
     assert len(res) > 50
     closing = res.grasps.closing
     # Each closing axis is parallel to the x or y face normal (z is 12 cm: too wide).
@@ -99,8 +100,8 @@ def test_sampling_on_a_box_closes_along_face_normals(box):
     # None collides with the box, at its width or fully open; each one re-scores as sampled.
     hull = [box.vertices]
     T, w = res.grasps.T_world_grasp, res.grasps.width_m
-    assert gripper_hull_collisions(T, w, hull).collision_free.all()
-    assert gripper_hull_collisions(T, w, hull, opening_m=0.085).collision_free.all()
+    assert gripper_hull_collisions(T, w, hull, gripper=ROBOTIQ_2F85).collision_free.all()
+    assert gripper_hull_collisions(T, w, hull, opening_m=0.085, gripper=ROBOTIQ_2F85).collision_free.all()
     scored = antipodal_scores(SegmentCaster(box), T, w)
     assert scored.held.all()
     np.testing.assert_allclose(scored.score, res.grasps.score, atol=1e-9)
@@ -108,9 +109,9 @@ def test_sampling_on_a_box_closes_along_face_normals(box):
 
 def test_sampling_is_reproducible(box):
     config = AntipodalConfig(n_surface_points=200, n_approach=6)
-    a = sample_antipodal_grasps(box, [box.vertices], np.random.default_rng(11), config)
-    b = sample_antipodal_grasps(box, [box.vertices], np.random.default_rng(11), config)
-    c = sample_antipodal_grasps(box, [box.vertices], np.random.default_rng(12), config)
+    a = sample_antipodal_grasps(box, [box.vertices], np.random.default_rng(11), config, gripper=ROBOTIQ_2F85)
+    b = sample_antipodal_grasps(box, [box.vertices], np.random.default_rng(11), config, gripper=ROBOTIQ_2F85)
+    c = sample_antipodal_grasps(box, [box.vertices], np.random.default_rng(12), config, gripper=ROBOTIQ_2F85)
     np.testing.assert_array_equal(a.grasps.T_world_grasp, b.grasps.T_world_grasp)
     np.testing.assert_array_equal(a.grasps.width_m, b.grasps.width_m)
     assert len(a) != len(c) or not np.array_equal(a.grasps.T_world_grasp, c.grasps.T_world_grasp)
@@ -126,14 +127,22 @@ def test_friction_limit_rejects_steep_contacts():
     wedge = _prism(profile, length)
     assert wedge.is_watertight and wedge.volume > 0
     loose = sample_antipodal_grasps(
-        wedge, [wedge.vertices], np.random.default_rng(0), AntipodalConfig(friction_mu=1.0)
+        wedge,
+        [wedge.vertices],
+        np.random.default_rng(0),
+        AntipodalConfig(friction_mu=1.0),
+        gripper=ROBOTIQ_2F85,
     )
     across = np.abs(loose.grasps.closing[:, 2]) < 0.5  # not between the end caps
     assert across.sum() > 10
     assert loose.mu_min[across].min() >= np.tan(half_angle) - 1e-6
     assert loose.mu_min.max() <= 1.0
     strict = sample_antipodal_grasps(
-        wedge, [wedge.vertices], np.random.default_rng(0), AntipodalConfig(friction_mu=0.3)
+        wedge,
+        [wedge.vertices],
+        np.random.default_rng(0),
+        AntipodalConfig(friction_mu=0.3),
+        gripper=ROBOTIQ_2F85,
     )
     # Only the flat end caps (6 cm apart, parallel) remain antipodal at mu 0.3.
     assert len(strict) and np.all(np.abs(strict.grasps.closing[:, 2]) > 1 - 1e-9)

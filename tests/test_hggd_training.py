@@ -21,6 +21,7 @@ from hggd_sim.detectors.hggd.model_config import InferenceConfig, ModelConfig  #
 from hggd_sim.errors import ConfigError, HggdSimError  # noqa: E402
 from hggd_sim.grasp.codec import project  # noqa: E402
 from hggd_sim.grasp.mesh_antipodal import AntipodalConfig  # noqa: E402
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85  # noqa: E402
 from hggd_sim.labels import dataset as ds  # noqa: E402
 from hggd_sim.labels.evaluate import read_observation  # noqa: E402
 from hggd_sim.labels.scene_labels import SceneLabelConfig  # noqa: E402
@@ -276,7 +277,7 @@ def test_hggd_policy_from_a_checkpoint(view_dir, tmp_path):
     detector = make_detector(policy)
     assert not detector.privileged
     grasps = detector.detect(obs, np.random.default_rng(0))
-    validate_grasps(grasps, "hggd")
+    validate_grasps(grasps, ROBOTIQ_2F85, "hggd")
     assert len(grasps) > 0
     timings = detector.last_timings
     stages = {"preprocess", "ghm", "regions", "nmg", "decode"} | {f"post.{n}" for n in policy.pipeline.names}

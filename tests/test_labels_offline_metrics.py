@@ -7,6 +7,7 @@ import trimesh
 
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.hulls import HullSet
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.labels.offline_metrics import (
     SceneGeometry,
     coverage_rate,
@@ -63,24 +64,24 @@ def test_first_cover_rank_gives_top_k_coverage():
     labels = random_labels(np.random.default_rng(2), 10)
     preds = labels[np.arange(9, -1, -1)]  # reversed: label i is matched by prediction 9 - i
     np.testing.assert_array_equal(first_cover_rank(labels, preds), 9 - np.arange(10))
-    j = judge(labels, preds, GEOMETRY)
+    j = judge(labels, preds, GEOMETRY, gripper=ROBOTIQ_2F85)
     assert [j.at_k(k).cr for k in (1, 5, 10)] == [0.1, 0.5, 1.0]
 
 
 def test_cfr_through_the_box_is_zero_and_beside_it_one():
     through = grasps_at([0.0, 0.0, 0.06], width=0.02)  # fingers inside the box
     beside = grasps_at([0.2, 0.0, 0.06])
-    assert offline_metrics(through, through, GEOMETRY).cfr == 0.0
-    assert offline_metrics(beside, beside, GEOMETRY).cfr == 1.0
+    assert offline_metrics(through, through, GEOMETRY, gripper=ROBOTIQ_2F85).cfr == 0.0
+    assert offline_metrics(beside, beside, GEOMETRY, gripper=ROBOTIQ_2F85).cfr == 1.0
 
 
 def test_as_face_to_face_is_high_and_in_empty_space_zero():
     grip = grasps_at([0.0, 0.0, 0.07])  # closing along x across the 5 cm faces, 7 cm open
     empty = grasps_at([0.2, 0.0, 0.07])
-    assert offline_metrics(grip, grip, GEOMETRY).as_ > 0.95
-    assert offline_metrics(empty, empty, GEOMETRY).as_ == 0.0
+    assert offline_metrics(grip, grip, GEOMETRY, gripper=ROBOTIQ_2F85).as_ > 0.95
+    assert offline_metrics(empty, empty, GEOMETRY, gripper=ROBOTIQ_2F85).as_ == 0.0
     # Closing 30 degrees off the face normals (about the finger-height axis): mu_min = tan 30.
     a = np.radians(30.0)
     rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
     tilted = grasps_at([0.0, 0.0, 0.04], R=TOP_DOWN @ rz)
-    assert abs(offline_metrics(grip, tilted, GEOMETRY).as_ - (1.1 - np.tan(a))) < 1e-6
+    assert abs(offline_metrics(grip, tilted, GEOMETRY, gripper=ROBOTIQ_2F85).as_ - (1.1 - np.tan(a))) < 1e-6

@@ -9,6 +9,7 @@ from hggd_sim.config import read_toml
 from hggd_sim.detectors.registry import available_policies, load_policy, make_detector, policy_from_table
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.postprocess.pipeline import DEFAULT_STAGES, STAGES, pipeline_from_table
 from hggd_sim.render.observation import Observation
 from hggd_sim.scene.names import TABLE_TOP_Z
@@ -89,7 +90,7 @@ def test_the_pipeline_reports_what_each_stage_removed_in_the_world_frame():
         ]
     )
     raw = Grasps(T, np.full(5, 0.04), np.array([0.9, 0.8, 0.95, 0.7, 0.6]))
-    result = p.run(raw, _obs())
+    result = p.run(raw, _obs(), gripper=ROBOTIQ_2F85)
     assert len(result.grasps) == 1 and np.array_equal(result.grasps.T_world_grasp[0], T[0])
     removed = {k: v.T_world_grasp for k, v in result.removed.items()}
     assert set(removed) == {"execution_region", "table_clearance", "nms", "top_k"}

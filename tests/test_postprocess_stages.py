@@ -45,7 +45,7 @@ def _pipeline(*stages: tuple[str, dict]) -> Pipeline:
 
 def _ctx(pipeline: Pipeline, points: np.ndarray, depth: np.ndarray | None = None) -> StageContext:
     obs = SimpleNamespace(depth_m=_depth(0.0) if depth is None else depth, K=K, T_world_camera=T_WC)
-    ctx = pipeline.context(obs)
+    ctx = pipeline.context(obs, gripper=ROBOTIQ_2F85)
     ctx.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)  # the observed cloud, given
     return ctx
 

@@ -172,7 +172,9 @@ def test_a_task_rising_12_cm_loads_and_runs_an_episode(tmp_path) -> None:
         detector.bind_scene(stepper.scene)
         while not stepper.done:
             obs = stepper.observe(segmentation=True)
-            steps.append(stepper.attempt(run_detect(detector, obs, stepper.detect_rng).grasps, 0.0))
+            steps.append(
+                stepper.attempt(run_detect(detector, obs, stepper.detect_rng, stepper.gripper).grasps, 0.0)
+            )
     assert steps and all(s.verdict.outcome is s.record.outcome for s in steps)
     wins = [s for s in steps if s.record.outcome is Outcome.SUCCESS]
     assert wins, [(s.record.outcome.value, s.record.detail) for s in steps]

@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.robot.arm import PINCH_SITE, PREFIX, RobotPlacement, attach_robot, set_home
 from hggd_sim.robot.box_scene import box_scene
 
@@ -53,7 +54,7 @@ def frustum_margin_deg(points: np.ndarray, eye: np.ndarray) -> float:
 @pytest.mark.parametrize("eye", [(0.35, 0.0, 0.60), (0.42, 0.0, 0.52)])
 def test_home_pose_is_outside_the_camera_view(scene, eye) -> None:
     model, data = scene
-    set_home(model, data, RobotPlacement())
+    set_home(model, data, RobotPlacement(), ROBOTIQ_2F85)
     eye = np.array(eye)
     # Every moving link clears the frustum by more than 5 degrees (the gripper by more
     # than 12); the fixed base only just (home_q cannot move it), but is outside too.
@@ -66,7 +67,7 @@ def test_home_pose_is_outside_the_camera_view(scene, eye) -> None:
 
 def test_home_pinch_points_down_beside_the_workspace(scene) -> None:
     model, data = scene
-    set_home(model, data, RobotPlacement())
+    set_home(model, data, RobotPlacement(), ROBOTIQ_2F85)
     site = model.site(PINCH_SITE).id
     np.testing.assert_allclose(data.site_xpos[site], (-0.265, 0.134, 0.309), atol=2e-3)
     approach = data.site_xmat[site].reshape(3, 3)[:, 2]
@@ -83,7 +84,7 @@ def test_gravcomp_option(gravcomp: bool) -> None:
     np.testing.assert_array_equal(model.body_gravcomp[robot], 1.0 if gravcomp else 0.0)
     # Holding home for 0.5 s: with compensation the servos do not sag.
     data = mujoco.MjData(model)
-    set_home(model, data, RobotPlacement())
+    set_home(model, data, RobotPlacement(), ROBOTIQ_2F85)
     mujoco.mj_step(model, data, 250)
     sag = np.abs(data.qpos[:6] - np.array(RobotPlacement().home_q)).max()
     assert (sag < 1e-4) if gravcomp else (sag > 5e-3)

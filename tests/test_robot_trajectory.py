@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.robot.arm import RobotPlacement
 from hggd_sim.robot.box_scene import box_scene
 from hggd_sim.robot.handles import RobotHandles
@@ -109,7 +110,7 @@ def test_setpoints_add_the_feed_forward_terms() -> None:
 def test_feed_forward_tracks_the_ur5e_servos() -> None:
     """On the real model: velocity + inertia feed-forward track within 2 mrad."""
     model, data = box_scene([])
-    h = RobotHandles.from_model(model)
+    h = RobotHandles.from_model(model, ROBOTIQ_2F85)
     lead = servo_lead_s(model, h.arm_ctrl)
     np.testing.assert_allclose(lead, 0.2)  # Menagerie UR5e: kv / kp = 400/2000 = 100/500
     target = HOME + np.array([0.6, 0.5, -0.4, 0.3, 0.5, -0.6])

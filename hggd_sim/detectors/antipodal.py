@@ -32,11 +32,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hggd_sim.detectors.base import StageTimer
+from hggd_sim.detectors.base import DetectorError, StageTimer
 from hggd_sim.detectors.cloud import CloudSettings, observed_cloud
 from hggd_sim.detectors.cloud_candidates import CandidateSettings, cloud_candidates
 from hggd_sim.detectors.filters import ExecutionLimits, angle_from_vertical
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.render.observation import Observation
 
 
@@ -59,7 +60,8 @@ class AntipodalSettings:
 
 
 class AntipodalDetector:
-    """Antipodal grasps on the observed point cloud (non-privileged)."""
+    """Antipodal grasps on the observed point cloud (non-privileged), for the gripper handed
+    over by :meth:`bind_gripper`."""
 
     name = "antipodal"
     privileged = False
@@ -69,13 +71,20 @@ class AntipodalDetector:
         self.settings = settings if settings is not None else AntipodalSettings()
         self.last_timings: dict[str, float] = {}
         self.last_contact_m: np.ndarray | None = None
+        self.gripper: GripperModel | None = None
+
+    def bind_gripper(self, gripper: GripperModel) -> None:
+        """Sample for ``gripper``'s pads and stroke from now on."""
+        self.gripper = gripper
 
     def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
+        if self.gripper is None:
+            raise DetectorError("antipodal: call bind_gripper(gripper) before detect")
         s, timer = self.settings, StageTimer()
         with timer.stage("cloud"):
             cloud = observed_cloud(obs, s.cloud, s.limits)
         with timer.stage("candidates"):
-            cand = cloud_candidates(cloud, s.candidates, s.limits, rng)
+            cand = cloud_candidates(cloud, s.candidates, s.limits, self.gripper, rng)
         keep = cand.quality > 0.0
         T, quality = cand.T_world_grasp[keep], cand.quality[keep]
         score = quality + s.top_down_weight * np.cos(angle_from_vertical(T))

@@ -5,7 +5,10 @@ A detector is any object with
 * ``name: str`` and ``privileged: bool`` class attributes;
 * ``detect(obs, rng) -> Grasps``: grasps in the world frame, ranked best first (N = 0 is a
   valid answer, "no grasp found"); ``rng`` is its only source of randomness;
-* optionally ``last_timings: dict[str, float]``, seconds per stage of the last call.
+* optionally ``last_timings: dict[str, float]``, seconds per stage of the last call;
+* optionally ``bind_gripper(gripper)``, where its grasps depend on the gripper's geometry:
+  :func:`hggd_sim.detectors.registry.make_detector` hands it the task's
+  :class:`~hggd_sim.grasp.gripper.GripperModel` once, before the first ``detect``.
 
 Its grasps are raw: :func:`hggd_sim.detectors.registry.make_detector` follows it with its
 policy's post-processing pipeline (:mod:`hggd_sim.postprocess`), whose wrapper also exposes
@@ -36,7 +39,7 @@ import numpy as np
 
 from hggd_sim.errors import HggdSimError
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.render.observation import Observation
 
 if TYPE_CHECKING:
@@ -79,6 +82,13 @@ class StageTimer:
             self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
 
 
+def bind_gripper_if_used(detector: Detector, gripper: GripperModel) -> None:
+    """Hand ``gripper`` to ``detector`` if it has ``bind_gripper``."""
+    bind = getattr(detector, "bind_gripper", None)
+    if bind is not None:
+        bind(gripper)
+
+
 def bind_if_privileged(detector: Detector, scene: Scene) -> None:
     """Hand the true scene to ``detector`` if, and only if, it is privileged."""
     if detector.privileged:
@@ -111,21 +121,26 @@ class Detection:
     removed: dict[str, Grasps] = field(default_factory=dict)
 
 
-def run_detect(detector: Detector, obs: Observation, rng: np.random.Generator) -> Detection:
-    """Call ``detector`` on the observation it may see, time it and check the result."""
+def run_detect(
+    detector: Detector, obs: Observation, rng: np.random.Generator, gripper: GripperModel
+) -> Detection:
+    """Call ``detector`` on the observation it may see, time it and check the result (widths
+    up to ``gripper``'s stroke)."""
     start = time.perf_counter()
     grasps = detector.detect(observation_for(detector, obs), rng)
     detect_s = time.perf_counter() - start
-    validate_grasps(grasps, detector.name)
+    validate_grasps(grasps, gripper, detector.name)
     timings = dict(getattr(detector, "last_timings", {}) or {})
     return Detection(grasps, detect_s, timings, dict(getattr(detector, "last_removed", {}) or {}))
 
 
-def validate_grasps(grasps: Grasps, source: str = "detector", atol: float = 1e-6) -> None:
+def validate_grasps(
+    grasps: Grasps, gripper: GripperModel, source: str = "detector", atol: float = 1e-6
+) -> None:
     """Raise :class:`DetectorError` unless ``grasps`` is a valid ranked batch.
 
     Valid: a :class:`Grasps`; finite; rotations orthonormal with determinant +1 (within
-    ``atol``); bottom rows (0, 0, 0, 1); widths in (0, ROBOTIQ_2F85.max_width_m]; scores non-increasing.
+    ``atol``); bottom rows (0, 0, 0, 1); widths in (0, gripper.max_width_m]; scores non-increasing.
     """
     if not isinstance(grasps, Grasps):
         raise DetectorError(f"{source}: detect must return Grasps, got {type(grasps).__name__}")
@@ -141,7 +156,7 @@ def validate_grasps(grasps: Grasps, source: str = "detector", atol: float = 1e-6
         raise DetectorError(f"{source}: grasp rotations must have determinant +1")
     if np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max() > atol:
         raise DetectorError(f"{source}: grasp transforms must end in the row (0, 0, 0, 1)")
-    if (w <= 0).any() or (w > ROBOTIQ_2F85.max_width_m + 1e-9).any():
-        raise DetectorError(f"{source}: widths must lie in (0, {ROBOTIQ_2F85.max_width_m}] m")
+    if (w <= 0).any() or (w > gripper.max_width_m + 1e-9).any():
+        raise DetectorError(f"{source}: widths must lie in (0, {gripper.max_width_m}] m ({gripper.name})")
     if (np.diff(s) > 1e-12).any():
         raise DetectorError(f"{source}: grasps must be ranked by score, best first")

@@ -33,8 +33,8 @@ import numpy as np
 from hggd_sim.detectors.cloud import ObservedCloud
 from hggd_sim.detectors.filters import ExecutionLimits
 from hggd_sim.errors import ConfigError
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.grasp.mesh_antipodal import score_from_mu
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 
 #: Least free room left between the extent and the fully open jaws, metres.
 MIN_JAW_CLEARANCE_M = 0.005
@@ -123,9 +123,14 @@ def _seed_frames(normals: np.ndarray, settings: CandidateSettings, rng: np.rando
 
 
 def cloud_candidates(
-    cloud: ObservedCloud, settings: CandidateSettings, limits: ExecutionLimits, rng: np.random.Generator
+    cloud: ObservedCloud,
+    settings: CandidateSettings,
+    limits: ExecutionLimits,
+    gripper: GripperModel,
+    rng: np.random.Generator,
 ) -> CloudCandidates:
-    """Candidates from ``n_seeds`` random seeds of ``cloud`` (see the module docstring)."""
+    """Candidates from ``n_seeds`` random seeds of ``cloud`` for ``gripper``'s pads and stroke
+    (see the module docstring)."""
     s = settings
     empty = CloudCandidates(np.zeros((0, 4, 4)), np.zeros(0), np.zeros(0), np.zeros(0))
     # Seeds whose normal allows an approach within the cone: arcsin(|n_z|) <= the cone.
@@ -142,21 +147,21 @@ def cloud_candidates(
     cos, sin = np.cos(phi), np.sin(phi)
     x_c = (cos[..., None] * x0[:, None] - sin[..., None] * z0[:, None]).reshape(-1, 3)
     y_c, p_c = np.repeat(y, n_app, axis=0), np.repeat(p, n_app, axis=0)
-    tip = float(ROBOTIQ_2F85.fingertip_x_m(ROBOTIQ_2F85.max_width_m))
-    half_h = 0.5 * ROBOTIQ_2F85.pad_size_m[2]
+    tip = float(gripper.fingertip_x_m(gripper.max_width_m))
+    half_h = 0.5 * gripper.pad_size_m[2]
     x_bottom = s.depth_offset_m + tip  # the deepest the fingertips go: the seed is the top
     reach_xz = np.hypot(max(s.top_search_m, x_bottom), half_h)
 
     # Flattened (seed, point) pairs within reach and in the slab of each approach, in the
     # seed frame (qx along the approach, qy along the closing axis), sorted by (cand, qy).
-    near = cloud.tree.query_ball_point(p, np.hypot(ROBOTIQ_2F85.max_width_m, reach_xz), return_sorted=False)
+    near = cloud.tree.query_ball_point(p, np.hypot(gripper.max_width_m, reach_xz), return_sorted=False)
     counts = np.fromiter((len(a) for a in near), dtype=np.int64, count=n_seed)
     pair_seed = np.repeat(np.arange(n_seed), counts)
     pt = np.concatenate([np.asarray(a, dtype=np.int64) for a in near])
     d = cloud.points[pt] - p[pair_seed]
     qy = np.einsum("pi,pi->p", d, y[pair_seed])
     lateral = np.linalg.norm(d - qy[:, None] * y[pair_seed], axis=1)
-    keep = (qy >= -0.5 * s.gap_m) & (qy <= ROBOTIQ_2F85.max_width_m) & (lateral <= reach_xz)
+    keep = (qy >= -0.5 * s.gap_m) & (qy <= gripper.max_width_m) & (lateral <= reach_xz)
     pair_seed, pt, d, qy = pair_seed[keep], pt[keep], d[keep], qy[keep]
     a = np.einsum("pi,pi->p", d, x0[pair_seed])[:, None]  # (P, 1)
     b = np.einsum("pi,pi->p", d, z0[pair_seed])[:, None]
@@ -178,7 +183,7 @@ def cloud_candidates(
     depth[cand[run][firsts]] = np.minimum.reduceat(qx[run], firsts) + s.depth_offset_m
     # Pass 2: the points beside the pads at that depth; their first run is the object.
     x_pad = qx - depth[cand]
-    pads = (x_pad >= tip - ROBOTIQ_2F85.pad_size_m[0]) & (x_pad <= tip)
+    pads = (x_pad >= tip - gripper.pad_size_m[0]) & (x_pad <= tip)
     cand, pt, qy, qz = cand[pads], pt[pads], qy[pads], qz[pads]
     if len(cand) == 0:
         return empty
@@ -218,13 +223,13 @@ def cloud_candidates(
             )
             * support
         )
-        fits = (extent >= s.min_extent_m) & (extent <= ROBOTIQ_2F85.max_width_m - MIN_JAW_CLEARANCE_M)
+        fits = (extent >= s.min_extent_m) & (extent <= gripper.max_width_m - MIN_JAW_CLEARANCE_M)
     idx = np.flatnonzero(fits & boundary & np.isfinite(mu_near))
     T = np.zeros((len(idx), 4, 4))
     T[:, :3, 0], T[:, :3, 1] = x_c[idx], y_c[idx]
     T[:, :3, 2] = np.cross(x_c[idx], y_c[idx])
     T[:, :3, 3], T[:, 3, 3] = center[idx], 1.0
-    width = np.minimum(extent[idx] + s.width_margin_m, ROBOTIQ_2F85.max_width_m)
+    width = np.minimum(extent[idx] + s.width_margin_m, gripper.max_width_m)
     return CloudCandidates(T, width, extent[idx], quality[idx])
 
 

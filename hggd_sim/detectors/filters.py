@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hggd_sim.errors import ConfigError
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.scene.names import TABLE_TOP_Z
 
 #: Vertices (x, y) of the default workspace polygon, metres, counter-clockwise.
@@ -113,34 +113,41 @@ def angle_from_vertical(T_world_grasp: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(-np.asarray(T_world_grasp)[:, 2, 0], -1.0, 1.0))
 
 
-def lowest_fingertip_z(T_world_grasp: np.ndarray, contact_width_m: np.ndarray | float) -> np.ndarray:
-    """(N,) world z of the lowest pad-tip corner when the pads reach the contact width.
+def lowest_fingertip_z(
+    T_world_grasp: np.ndarray, contact_width_m: np.ndarray | float, gripper: GripperModel
+) -> np.ndarray:
+    """(N,) world z of ``gripper``'s lowest pad-tip corner when the pads reach the contact width.
 
     The pad tips sit at grasp x = ``fingertip_x_m(contact_width)``, span |y| from w/2 to
     w/2 + pad thickness and |z| up to half the pad height.
     """
     T = np.asarray(T_world_grasp, dtype=np.float64)
     w = np.broadcast_to(np.asarray(contact_width_m, dtype=np.float64), (len(T),))
-    tip = ROBOTIQ_2F85.fingertip_x_m(w)
+    tip = gripper.fingertip_x_m(w)
     return (
         T[:, 2, 3]
         + T[:, 2, 0] * tip
-        - np.abs(T[:, 2, 1]) * (0.5 * w + ROBOTIQ_2F85.pad_size_m[1])
-        - np.abs(T[:, 2, 2]) * 0.5 * ROBOTIQ_2F85.pad_size_m[2]
+        - np.abs(T[:, 2, 1]) * (0.5 * w + gripper.pad_size_m[1])
+        - np.abs(T[:, 2, 2]) * 0.5 * gripper.pad_size_m[2]
     )
 
 
-def max_back_m(contact_width_m: np.ndarray | float, limits: ExecutionLimits) -> np.ndarray:
+def max_back_m(
+    contact_width_m: np.ndarray | float, limits: ExecutionLimits, gripper: GripperModel
+) -> np.ndarray:
     """How far a grasp may move back along its approach with its contacts (at grasp x = 0
     before the move, ``contact_width_m`` apart) still ``pad_contact_margin_m`` behind the
-    fingertips: ``fingertip_x(contact) - pad_contact_margin_m``, metres."""
-    return ROBOTIQ_2F85.fingertip_x_m(contact_width_m) - limits.pad_contact_margin_m
+    fingertips of ``gripper``: ``fingertip_x(contact) - pad_contact_margin_m``, metres."""
+    return gripper.fingertip_x_m(contact_width_m) - limits.pad_contact_margin_m
 
 
 def lift_to_clear_table(
-    T_world_grasp: np.ndarray, contact_width_m: np.ndarray | float, limits: ExecutionLimits
+    T_world_grasp: np.ndarray,
+    contact_width_m: np.ndarray | float,
+    limits: ExecutionLimits,
+    gripper: GripperModel,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Move grasps back along their approach until the fingertips clear the table.
+    """Move grasps back along their approach until ``gripper``'s fingertips clear the table.
 
     A grasp may move back by at most ``fingertip_x(contact) - pad_contact_margin_m`` (its
     contacts, at grasp x = 0 before the move, must stay on the pads); it needs a downward
@@ -152,11 +159,11 @@ def lift_to_clear_table(
     """
     T = np.array(T_world_grasp, dtype=np.float64, copy=True)
     w = np.broadcast_to(np.asarray(contact_width_m, dtype=np.float64), (len(T),))
-    deficit = limits.table_top_z + limits.table_clearance_m - lowest_fingertip_z(T, w)
+    deficit = limits.table_top_z + limits.table_clearance_m - lowest_fingertip_z(T, w, gripper)
     rise_per_m = -T[:, 2, 0]  # height gained per metre moved back along -x
     with np.errstate(divide="ignore", invalid="ignore"):
         back = np.where(deficit > 0.0, deficit / rise_per_m, 0.0)
-    max_back = max_back_m(w, limits)
+    max_back = max_back_m(w, limits, gripper)
     ok = (deficit <= 0.0) | ((rise_per_m > 1e-6) & (back <= max_back))
     move = ok & (deficit > 0.0)
     T[move, :3, 3] -= back[move, None] * T[move, :3, 0]
@@ -171,22 +178,24 @@ def execution_mask(T_world_grasp: np.ndarray, limits: ExecutionLimits) -> np.nda
 
 
 def table_height_m(
-    T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits
+    T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits, gripper: GripperModel
 ) -> np.ndarray:
-    """(N,) height of the lowest point of any 2F-85 box above the table top, at the grasp
+    """(N,) height of the lowest point of any of ``gripper``'s boxes above the table top, at the grasp
     width and fully open, metres (negative: below it). Moving a grasp by d (world) adds d_z."""
     T = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
     lowest = np.full(len(T), np.inf)
-    for opening in (width_m, ROBOTIQ_2F85.max_width_m):
-        boxes = ROBOTIQ_2F85.boxes(np.broadcast_to(np.asarray(opening, dtype=np.float64), (len(T),)))
+    for opening in (width_m, gripper.max_width_m):
+        boxes = gripper.boxes(np.broadcast_to(np.asarray(opening, dtype=np.float64), (len(T),)))
         centre_z = T[:, 2, 3, None] + np.einsum("nj,nbj->nb", T[:, 2, :3], boxes.center)
         reach_z = np.einsum("nbj,nj->nb", boxes.half_extent, np.abs(T[:, 2, :3]))
         lowest = np.minimum(lowest, (centre_z - reach_z).min(axis=1, initial=np.inf))
     return lowest - limits.table_top_z
 
 
-def table_free(T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits) -> np.ndarray:
-    """(N,) bool, no 2F-85 box reaches below the table top at the grasp width nor fully open
+def table_free(
+    T_world_grasp: np.ndarray, width_m: np.ndarray | float, limits: ExecutionLimits, gripper: GripperModel
+) -> np.ndarray:
+    """(N,) bool, no box of ``gripper`` reaches below the table top at the grasp width nor fully open
     (a box touching the table top counts as reaching it, as in
     :func:`hggd_sim.grasp.gripper_collision.gripper_hull_collisions`)."""
-    return table_height_m(T_world_grasp, width_m, limits) > 0.0
+    return table_height_m(T_world_grasp, width_m, limits, gripper) > 0.0

@@ -17,7 +17,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from hggd_sim.grasp.gripper import GripperBoxes, GripperModel
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.render.pointcloud import pixel_rays
 from hggd_sim.transforms import invert
 
@@ -30,7 +29,8 @@ def gripper_box_point_counts(
     grasps_per_batch: int = 256,
     names: tuple[str, ...] | None = None,
     inflate_m: float = 0.0,
-    gripper: GripperModel = ROBOTIQ_2F85,
+    *,
+    gripper: GripperModel,
 ) -> np.ndarray:
     """(N,) int64, how many of the points lie inside some gripper box of each grasp.
 
@@ -120,7 +120,8 @@ def occluded_finger_points(
     surface_m: float = 0.005,
     table_top_z: float = 0.0,
     spacing_m: float = 0.005,
-    gripper: GripperModel = ROBOTIQ_2F85,
+    *,
+    gripper: GripperModel,
 ) -> np.ndarray:
     """(N,) int64, finger sample points just behind the observed surface, in unseen space.
 

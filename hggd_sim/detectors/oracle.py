@@ -47,11 +47,11 @@ from hggd_sim.detectors.filters import (
 )
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.grasp.gripper_collision import gripper_hull_collisions
 from hggd_sim.grasp.hulls import HullSet
 from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
 from hggd_sim.grasp.nms import NmsThresholds, grasp_nms
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.labels.object_grasps import clear_object_grasp_cache, object_grasps  # noqa: F401
 from hggd_sim.render.observation import Observation
 
@@ -86,8 +86,8 @@ class OracleSettings:
     def validate(self) -> None:
         if self.candidates_per_object < 1:
             raise ConfigError("", "candidates_per_object", "must be at least 1")
-        if not 0.0 < self.sampling.max_width_m <= ROBOTIQ_2F85.max_width_m:
-            raise ConfigError("", "sampling.max_width_m", f"must be in (0, {ROBOTIQ_2F85.max_width_m}]")
+        if not self.sampling.max_width_m > 0.0:
+            raise ConfigError("", "sampling.max_width_m", "must be positive")
 
 
 class OracleDetector:
@@ -102,6 +102,19 @@ class OracleDetector:
         self.scene: Scene | None = None
         self.last_timings: dict[str, float] = {}
         self.last_contact_m: np.ndarray | None = None
+        self.gripper: GripperModel | None = None
+
+    def bind_gripper(self, gripper: GripperModel) -> None:
+        """Sample and check grasps for ``gripper`` from now on; its stroke must hold the
+        sampler's ``max_width_m`` (ConfigError otherwise)."""
+        if self.settings.sampling.max_width_m > gripper.max_width_m:
+            raise ConfigError(
+                "",
+                "sampling.max_width_m",
+                f"{self.settings.sampling.max_width_m} exceeds gripper {gripper.name!r}'s stroke "
+                f"{gripper.max_width_m}",
+            )
+        self.gripper = gripper
 
     def bind_scene(self, scene: Scene) -> None:
         """Use ``scene`` (live: its current poses and ``active`` flags) from now on."""
@@ -110,24 +123,28 @@ class OracleDetector:
     def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
         if self.scene is None:
             raise DetectorError("oracle: call bind_scene(scene) before detect")
-        s, scene, timer = self.settings, self.scene, StageTimer()
+        if self.gripper is None:
+            raise DetectorError("oracle: call bind_gripper(gripper) before detect")
+        s, scene, timer, gripper = self.settings, self.scene, StageTimer(), self.gripper
         active = scene.active_indices()
         with timer.stage("object_grasps"):
-            local = [object_grasps(scene.objects[i], s.sampling, s.sample_seed) for i in active]
+            local = [
+                object_grasps(scene.objects[i], s.sampling, s.sample_seed, gripper=gripper) for i in active
+            ]
         with timer.stage("place_and_filter"):
-            candidates = [self._candidates(scene, i, g) for i, g in zip(active, local)]
+            candidates = [self._candidates(scene, i, g, gripper) for i, g in zip(active, local)]
             found = Grasps.concatenate([c for c in candidates if c is not None])
         with timer.stage("collision"):
             if len(found):
                 hulls = HullSet.from_vertices([h for i in active for h in scene.object_hulls_world(i)])
-                found = found[self._collision_free(found, hulls)]
+                found = found[self._collision_free(found, hulls, gripper)]
         found = found.sorted()
         #: The contact widths of the last call's raw grasps (the pipeline's table check).
         self.last_contact_m = np.maximum(found.width_m - s.sampling.width_margin_m, 0.0)
         self.last_timings = timer.timings
         return found
 
-    def _candidates(self, scene: Scene, i: int, local: Grasps) -> Grasps | None:
+    def _candidates(self, scene: Scene, i: int, local: Grasps, gripper: GripperModel) -> Grasps | None:
         """The best ranked, executable placements of object i's grasps, or None."""
         s = self.settings
         if len(local) == 0:
@@ -136,7 +153,7 @@ class OracleDetector:
         keep = execution_mask(T, s.limits)
         T, width, quality = T[keep], local.width_m[keep], local.score[keep]
         contact_width = np.maximum(width - s.sampling.width_margin_m, 0.0)
-        T, clear = lift_to_clear_table(T, contact_width, s.limits)
+        T, clear = lift_to_clear_table(T, contact_width, s.limits, gripper)
         T, width, quality = T[clear], width[clear], quality[clear]
         if len(T) == 0:
             return None
@@ -145,16 +162,19 @@ class OracleDetector:
         ranked = Grasps(T, width, score, np.full(len(T), i, dtype=np.int64)).sorted()
         return grasp_nms(ranked, _NEAR_DUPLICATES)[: s.candidates_per_object]
 
-    def _collision_free(self, grasps: Grasps, hulls: HullSet) -> np.ndarray:
+    def _collision_free(self, grasps: Grasps, hulls: HullSet, gripper: GripperModel) -> np.ndarray:
         """(N,) bool, no hull or table contact at the grasp width nor fully open."""
         table = self.settings.limits.table_top_z
-        free = gripper_hull_collisions(grasps.T_world_grasp, grasps.width_m, hulls, table).collision_free
+        free = gripper_hull_collisions(
+            grasps.T_world_grasp, grasps.width_m, hulls, table, gripper=gripper
+        ).collision_free
         idx = np.flatnonzero(free)
         free[idx] = gripper_hull_collisions(
             grasps.T_world_grasp[idx],
             grasps.width_m[idx],
             hulls,
             table,
-            opening_m=ROBOTIQ_2F85.max_width_m,
+            opening_m=gripper.max_width_m,
+            gripper=gripper,
         ).collision_free
         return free

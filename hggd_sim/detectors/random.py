@@ -24,7 +24,7 @@ from hggd_sim.detectors.cloud import CloudSettings, cropped_world_points
 from hggd_sim.detectors.filters import ExecutionLimits
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.render.observation import Observation
 
 
@@ -34,7 +34,8 @@ class RandomSettings:
 
     Attributes:
         n_grasps: grasps drawn per call.
-        min_width_m, max_width_m: the width range, metres (within (0, 0.085]).
+        min_width_m, max_width_m: the width range, metres (the default top is the 2F-85's
+            stroke; :meth:`RandomDetector.bind_gripper` checks it fits the gripper's).
         max_depth_m: the centre lies up to this far past the surface point, metres.
         cloud: the crop, by default the workspace polygon itself (voxel and normal settings
             are unused).
@@ -43,7 +44,7 @@ class RandomSettings:
 
     n_grasps: int = 50
     min_width_m: float = 0.03
-    max_width_m: float = ROBOTIQ_2F85.max_width_m
+    max_width_m: float = 0.085
     max_depth_m: float = 0.02
     cloud: CloudSettings = field(default_factory=lambda: CloudSettings(crop_margin_m=0.0))
     limits: ExecutionLimits = field(default_factory=ExecutionLimits)
@@ -51,10 +52,8 @@ class RandomSettings:
     def validate(self) -> None:
         if self.n_grasps < 1:
             raise ConfigError("", "n_grasps", "must be at least 1")
-        if not 0.0 < self.min_width_m <= self.max_width_m <= ROBOTIQ_2F85.max_width_m:
-            raise ConfigError(
-                "", "max_width_m", f"need 0 < min_width_m <= max_width_m <= {ROBOTIQ_2F85.max_width_m}"
-            )
+        if not 0.0 < self.min_width_m <= self.max_width_m:
+            raise ConfigError("", "max_width_m", "need 0 < min_width_m <= max_width_m")
         if self.max_depth_m < 0.0:
             raise ConfigError("", "max_depth_m", "must be >= 0")
 
@@ -84,6 +83,16 @@ class RandomDetector:
     def __init__(self, settings: RandomSettings | None = None) -> None:
         self.settings = settings if settings is not None else RandomSettings()
         self.last_timings: dict[str, float] = {}
+
+    def bind_gripper(self, gripper: GripperModel) -> None:
+        """Check that the width range fits ``gripper``'s stroke (ConfigError otherwise)."""
+        if self.settings.max_width_m > gripper.max_width_m:
+            raise ConfigError(
+                "",
+                "max_width_m",
+                f"{self.settings.max_width_m} exceeds gripper {gripper.name!r}'s stroke "
+                f"{gripper.max_width_m}",
+            )
 
     def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
         s, timer = self.settings, StageTimer()

@@ -37,7 +37,10 @@ from pathlib import Path
 from typing import Any
 
 from hggd_sim.config import from_table, read_toml, spec_path, to_table
+from hggd_sim.detectors.base import bind_gripper_if_used
 from hggd_sim.errors import ConfigError
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.grasp.grippers import DEFAULT_GRIPPER, gripper_by_name
 from hggd_sim.paths import POLICIES_DIR
 from hggd_sim.postprocess.pipeline import Pipeline, default_pipeline, pipeline_from_table
 from hggd_sim.postprocess.wrapped_detector import PostProcessedDetector
@@ -152,14 +155,18 @@ def load_policy(name_or_path: str | Path) -> PolicySpec:
     return policy_from_table(read_toml(path), str(path), default_name=path.stem)
 
 
-def make_detector(policy: PolicySpec) -> PostProcessedDetector:
-    """A new detector instance for ``policy``, followed by the policy's pipeline."""
+def make_detector(policy: PolicySpec, gripper: GripperModel | None = None) -> PostProcessedDetector:
+    """A new detector instance for ``policy``, followed by the policy's pipeline checking the
+    grasps for ``gripper`` (the task's, :attr:`hggd_sim.task.TaskSpec.gripper_model`; None:
+    the default task gripper, :data:`~hggd_sim.grasp.grippers.DEFAULT_GRIPPER`)."""
+    gripper = gripper if gripper is not None else gripper_by_name(DEFAULT_GRIPPER)
     cls = detector_class(policy.detector, policy.source or policy.name)
     if getattr(cls, "Settings", None) is None:
         detector = cls()
     else:
         detector = cls(policy.settings if policy.settings is not None else cls.Settings())
-    return PostProcessedDetector(detector, policy.pipeline)
+    bind_gripper_if_used(detector, gripper)
+    return PostProcessedDetector(detector, policy.pipeline, gripper)
 
 
 def with_settings(policy: PolicySpec, **changes: Any) -> PolicySpec:

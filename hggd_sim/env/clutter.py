@@ -22,7 +22,7 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
-from hggd_sim.env.action import ACTION_FIELDS, ACTION_HIGH, ACTION_LOW, action_to_grasps
+from hggd_sim.env.action import ACTION_FIELDS, action_bounds, action_to_grasps
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.protocol.records import EndReason, EpisodeRecord
@@ -113,7 +113,8 @@ class ClutterEnv(dm_env.Environment):
         return spec
 
     def action_spec(self) -> specs.BoundedArray:
-        return specs.BoundedArray((len(ACTION_FIELDS),), np.float64, ACTION_LOW, ACTION_HIGH, name="grasp")
+        low, high = action_bounds(self.task.gripper_model)
+        return specs.BoundedArray((len(ACTION_FIELDS),), np.float64, low, high, name="grasp")
 
     def reward_spec(self) -> specs.BoundedArray:
         return specs.BoundedArray((), np.float64, 0.0, 1.0, name="reward")
@@ -152,7 +153,7 @@ class ClutterEnv(dm_env.Environment):
         """One grasp attempt; on a fresh or ended episode, a reset (the action is ignored)."""
         if self._needs_reset:
             return self.reset()
-        grasps = action_to_grasps(action)
+        grasps = action_to_grasps(action, self.task.gripper_model)
         stepper = self._stepper
         # The row's perception time: the render plus the agent's time with the observation.
         perception_s = self._render_s + time.perf_counter() - self._observed_at

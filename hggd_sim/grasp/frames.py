@@ -5,7 +5,8 @@ Grasp frame (DESIGN.md, the same as GraspNet and HGGD):
     origin: the grasp centre, midway between the finger pads.
 
 Menagerie 2F-85 (``robotiq_2f85/2f85.xml``): the ``pinch`` site sits in the ``base`` body
-at (0, 0, 0.145) m with identity orientation. In that frame +z is the approach and the
+on its +z with identity orientation, at the gripper model's
+:attr:`~hggd_sim.grasp.gripper.GripperModel.pinch_in_base_m`. In that frame +z is the approach and the
 fingers close along y (the right finger at +y, the left at -y). Hence
 
     grasp x = pinch z,   grasp y = pinch y,   grasp z = -pinch x,
@@ -20,9 +21,6 @@ import numpy as np
 
 from hggd_sim.transforms import invert
 
-#: Distance of the ``pinch`` site from the 2F-85 ``base`` body along its +z (2f85.xml), metres.
-PINCH_IN_BASE_M = 0.145
-
 #: (4, 4) maps grasp-frame points to ``pinch``-site-frame points (columns: grasp axes in pinch).
 T_PINCH_GRASP = np.array(
     [
@@ -34,14 +32,6 @@ T_PINCH_GRASP = np.array(
 )
 #: (4, 4) the inverse of :data:`T_PINCH_GRASP`.
 T_GRASP_PINCH = invert(T_PINCH_GRASP)
-
-#: (4, 4) maps pinch-site points to 2F-85 ``base`` body points (a pure translation).
-T_BASE_PINCH = np.eye(4)
-T_BASE_PINCH[2, 3] = PINCH_IN_BASE_M
-#: (4, 4) maps grasp-frame points to 2F-85 ``base`` body points.
-T_BASE_GRASP = T_BASE_PINCH @ T_PINCH_GRASP
-#: (4, 4) maps 2F-85 ``base`` body points to grasp-frame points.
-T_GRASP_BASE = invert(T_BASE_GRASP)
 
 #: (4, 4) rotation by pi about grasp x: the gripper's symmetry.
 T_FLIP = np.diag([1.0, -1.0, -1.0, 1.0])

@@ -5,8 +5,8 @@ pinch site midway between the pads, see :mod:`hggd_sim.grasp.frames`), so a gras
 them all into oriented boxes in the world at once. A :class:`GripperModel` is one gripper's
 numbers and its box geometry as a function of the opening; the code that checks, samples or
 executes grasps receives it. The Robotiq 2F-85 the project simulates is
-:data:`hggd_sim.grasp.robotiq_2f85.ROBOTIQ_2F85`; a second gripper is one module like it plus
-its measurement test.
+:data:`hggd_sim.grasp.robotiq_2f85.ROBOTIQ_2F85`; tasks name theirs through the registry
+:mod:`hggd_sim.grasp.grippers`.
 """
 
 from __future__ import annotations
@@ -18,6 +18,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from hggd_sim.grasp.frames import T_PINCH_GRASP
+from hggd_sim.transforms import invert
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,8 @@ class GripperModel:
             is grasp +y.
         pad_boxes: indices of the (+y, -y) pads in ``box_names``.
         ctrl_open, ctrl_closed: the simulated actuator's commands for open and closed.
+        pinch_in_base_m: distance of the pinch site (the grasp origin) from the gripper's
+            base body along its approach axis, metres.
         digest: a hash of every number the boxes are made from (:func:`geometry_digest`);
             caches, labels and runs record it, so a changed model never reads old entries.
         box_geometry: the boxes at an opening (:data:`BoxGeometry`).
@@ -91,6 +96,7 @@ class GripperModel:
     pad_boxes: tuple[int, int]
     ctrl_open: float
     ctrl_closed: float
+    pinch_in_base_m: float
     digest: str
     box_geometry: BoxGeometry
     tip_geometry: TipGeometry
@@ -105,8 +111,20 @@ class GripperModel:
             raise ValueError(f"{where}: pad_size_m must be three positive lengths, got {self.pad_size_m}")
         if len(set(self.box_names)) != len(self.box_names):
             raise ValueError(f"{where}: box_names must be distinct")
+        if self.pinch_in_base_m <= 0.0:
+            raise ValueError(f"{where}: pinch_in_base_m must be positive, got {self.pinch_in_base_m}")
         if len(self.pad_boxes) != 2 or not all(0 <= i < len(self.box_names) for i in self.pad_boxes):
             raise ValueError(f"{where}: pad_boxes must be two indices into box_names, got {self.pad_boxes}")
+
+    def T_base_grasp(self) -> np.ndarray:
+        """(4, 4) maps grasp-frame points to the gripper's base body frame."""
+        T_base_pinch = np.eye(4)
+        T_base_pinch[2, 3] = self.pinch_in_base_m
+        return T_base_pinch @ T_PINCH_GRASP
+
+    def T_grasp_base(self) -> np.ndarray:
+        """(4, 4) maps the gripper's base body points to grasp-frame points."""
+        return invert(self.T_base_grasp())
 
     def clip_opening(self, width_m: np.ndarray | float) -> np.ndarray:
         """(...,) openings clipped to what the pads can do, [0, max_gap_m], float64."""

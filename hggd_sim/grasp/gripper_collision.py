@@ -22,7 +22,6 @@ import numpy as np
 
 from hggd_sim.grasp.gripper import GripperBoxes, GripperModel
 from hggd_sim.grasp.hulls import HullSet, boxes_hit_hull
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 
 # ---------------------------------------------------------------- point cloud (HGGD style)
 
@@ -88,7 +87,8 @@ def point_cloud_collisions(
     spec: FingerBoxSpec = FingerBoxSpec(),
     grasps_per_batch: int = 512,
     shifts_m: np.ndarray | None = None,
-    gripper: GripperModel = ROBOTIQ_2F85,
+    *,
+    gripper: GripperModel,
 ) -> PointCloudCollision:
     """HGGD-style check of N grasps against M observed points.
 
@@ -184,7 +184,8 @@ def gripper_hull_collisions(
     table_top_z: float | None = None,
     opening_m: np.ndarray | float | None = None,
     boxes: GripperBoxes | None = None,
-    gripper: GripperModel = ROBOTIQ_2F85,
+    *,
+    gripper: GripperModel,
 ) -> HullCollision:
     """Exact gripper-box vs convex-hull (and table) collisions of N grasps.
 

@@ -27,9 +27,9 @@ import numpy as np
 import trimesh
 
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.grasp.gripper_collision import HullSet, gripper_hull_collisions
 from hggd_sim.grasp.raycast import SegmentCaster
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 
 #: Bumped whenever the sampler's output changes for the same inputs, so caches keyed on
 #: it (``hggd_sim.labels.object_grasps``) never serve grasps of an older sampler.
@@ -47,7 +47,8 @@ class AntipodalConfig:
         friction_mu: keep pairs with mu_min <= this.
         n_approach: approach directions per contact pair, evenly spaced about the closing
             axis (with a random phase per pair).
-        max_width_m: the largest contact distance kept (the gripper's opening).
+        max_width_m: the largest contact distance kept (the default is the 2F-85's stroke;
+            it should not exceed the gripper's).
         width_margin_m: grasp width = contact distance + this (clipped to max_width_m), so
             each pad starts half of it clear of its contact.
         min_contact_distance_m: thinner pairs are dropped (numerical self-hits).
@@ -58,7 +59,7 @@ class AntipodalConfig:
     n_surface_points: int = 1000
     friction_mu: float = DEFAULT_FRICTION_MU
     n_approach: int = 12
-    max_width_m: float = ROBOTIQ_2F85.max_width_m
+    max_width_m: float = 0.085
     width_margin_m: float = 0.01
     min_contact_distance_m: float = 0.002
     check_open_gripper: bool = True
@@ -167,8 +168,10 @@ def sample_antipodal_grasps(
     hulls: HullSet | Sequence[np.ndarray],
     rng: np.random.Generator,
     config: AntipodalConfig = AntipodalConfig(),
+    *,
+    gripper: GripperModel,
 ) -> AntipodalGrasps:
-    """Sample collision-free antipodal grasps on one object.
+    """Sample grasps on one object that are antipodal and free of collision for ``gripper``.
 
     Steps: sample surface points with their face normals; cast a ray from each along the
     inward normal to the first surface it leaves through (the opposite contact), and also
@@ -231,11 +234,11 @@ def sample_antipodal_grasps(
     mu, contacts = np.repeat(mu, k), np.repeat(np.stack([q, p], axis=1), k, axis=0)
 
     hull_set = hulls if isinstance(hulls, HullSet) else HullSet.from_vertices(hulls)
-    free = gripper_hull_collisions(T, width, hull_set).collision_free
+    free = gripper_hull_collisions(T, width, hull_set, gripper=gripper).collision_free
     if config.check_open_gripper:
         idx = np.flatnonzero(free)
         free[idx] = gripper_hull_collisions(
-            T[idx], width[idx], hull_set, opening_m=config.max_width_m
+            T[idx], width[idx], hull_set, opening_m=config.max_width_m, gripper=gripper
         ).collision_free
     T, width, mu, contacts = T[free], width[free], mu[free], contacts[free]
     order = np.argsort(mu, kind="stable")

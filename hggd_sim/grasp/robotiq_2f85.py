@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from hggd_sim.grasp.frames import PINCH_IN_BASE_M
 from hggd_sim.grasp.gripper import GripperModel, geometry_digest
 
+#: Distance of the ``pinch`` site from the 2F-85 ``base`` body along its +z (2f85.xml), metres.
+PINCH_IN_BASE_M = 0.145
 #: Opening between the pad faces at ctrl 0 as modelled, metres; wider requests are clipped.
 _MAX_GAP_M = 0.0852
 #: Pad size in the grasp frame, metres: (x approach length, y thickness, z height).
@@ -161,6 +162,7 @@ ROBOTIQ_2F85 = GripperModel(
     pad_boxes=(BOX_NAMES.index("right_pad"), BOX_NAMES.index("left_pad")),
     ctrl_open=0.0,
     ctrl_closed=255.0,
+    pinch_in_base_m=PINCH_IN_BASE_M,
     digest=geometry_digest(
         {
             "table": _LINK_TABLE_MM.tolist(),

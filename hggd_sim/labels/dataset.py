@@ -43,7 +43,7 @@ import numpy as np
 
 from hggd_sim.config import from_table
 from hggd_sim.errors import ConfigError, SceneError
-from hggd_sim.grasp.robotiq_2f85 import EARLIER_GEOMETRY, ROBOTIQ_2F85
+from hggd_sim.grasp.robotiq_2f85 import EARLIER_GEOMETRY
 from hggd_sim.labels.scene_labels import SceneLabelConfig, scene_labels
 from hggd_sim.labels.view_labels import ViewLabelConfig, view_labels, write_view_labels
 from hggd_sim.labels.views import ViewSampler, set_camera_pose
@@ -174,7 +174,7 @@ def generate_scene(spec: DatasetSpec, k: int, out: Path) -> dict:
         row.update(failed=str(exc), seconds=time.perf_counter() - t0)
         write_json(scene_dir / DONE, row)
         return row
-    labels = scene_labels(scene, spec.labels)
+    labels = scene_labels(scene, spec.labels, gripper=task.gripper_model)
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, k, 1]))
     view_counts = []
     with Observer(scene) as observer:
@@ -196,7 +196,7 @@ def generate_scene(spec: DatasetSpec, k: int, out: Path) -> dict:
         dataset_seed=spec.seed,
         objects_spec=spec.objects,
         decomposition=asdict(task.scene.decomposition),
-        gripper=ROBOTIQ_2F85.digest,
+        gripper=task.gripper_model.digest,
         n_scene_labels=len(labels),
         view_labels=view_counts,
     )
@@ -288,17 +288,19 @@ UNRECORDED_GRIPPER = EARLIER_GEOMETRY
 
 def _check_same_gripper(out: Path, spec: DatasetSpec) -> None:
     """Refuse to resume a dataset whose finished scenes were labelled against another gripper
-    model (their collision-free labels would not be those of the scenes still to make)."""
+    model than its layouts' tasks name now (their collision-free labels would not be those of
+    the scenes still to make)."""
+    expected = {k: scene_task(spec.objects, k).gripper_model.digest for k in range(min(2, spec.scenes))}
     for k in range(spec.scenes):
         path = out / "scenes" / scene_id(k) / "scene.json"
         if not (is_done(path.parent) and path.is_file()):
             continue
         stored = json.loads(path.read_text()).get("gripper", UNRECORDED_GRIPPER)
-        if stored != ROBOTIQ_2F85.digest:
+        if stored != expected[k % 2]:
             raise ConfigError(
                 str(path),
                 "gripper",
-                f"labelled with gripper model {stored!r}, this version has {ROBOTIQ_2F85.digest!r}; "
+                f"labelled with gripper model {stored!r}, this version has {expected[k % 2]!r}; "
                 "a dataset resumes only with the same gripper boxes: use another --out folder",
             )
 

@@ -23,7 +23,8 @@ import mujoco
 import numpy as np
 
 from hggd_sim.errors import HggdSimError
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.grasp.grippers import DEFAULT_GRIPPER, gripper_by_name
 from hggd_sim.labels.dataset import UNRECORDED_GRIPPER, recorded_decomposition, scene_dirs, scene_task
 from hggd_sim.labels.offline_metrics import (
     OfflineMetrics,
@@ -39,6 +40,9 @@ from hggd_sim.render.observation import Observation
 from hggd_sim.scene.io import read_camera
 
 CURVE_KS = (1, 5, 10, 20, 50, 100)
+
+#: The gripper offline evaluations judge with unless told otherwise (the default task gripper).
+EVAL_GRIPPER: GripperModel = gripper_by_name(DEFAULT_GRIPPER)
 
 
 @dataclass(frozen=True)
@@ -57,8 +61,8 @@ class OfflineReport:
         split: the split evaluated.
         seed: the seed of the detector's rng.
         labels_gripper: the gripper model(s) the split's labels were made with (their
-            scene.json ``gripper``, comma-joined); CFR is always judged with this version's
-            (``GRIPPER_DIGEST``), CR against the labels as stored.
+            scene.json ``gripper``, comma-joined); CR is judged against the labels as stored.
+        gripper: the digest of the gripper model CFR and AS were judged with.
     """
 
     metrics: OfflineMetrics
@@ -70,7 +74,8 @@ class OfflineReport:
     data: str = ""
     split: str = ""
     seed: int = 0
-    labels_gripper: str = ROBOTIQ_2F85.digest
+    labels_gripper: str = EVAL_GRIPPER.digest
+    gripper: str = EVAL_GRIPPER.digest
 
     def to_json(self) -> dict:
         """``cr``, ``cfr``, ``as``, ``n_labels``, ``n_predictions``, ``views``, ``curves`` (a list
@@ -80,7 +85,7 @@ class OfflineReport:
         out["curves"] = [{"k": k, **m.to_json()} for k, m in zip(self.ks, self.curves, strict=True)]
         out.update(policy=self.policy, privileged=self.privileged, data=self.data, split=self.split)
         out["seed"] = self.seed
-        out.update(gripper=ROBOTIQ_2F85.digest, labels_gripper=self.labels_gripper)
+        out.update(gripper=self.gripper, labels_gripper=self.labels_gripper)
         return out
 
 
@@ -125,13 +130,19 @@ def scene_views(scene_dir: Path, scene, k: int, seed: int = 0):
 
 
 def evaluate_offline(
-    data_dir: Path, split: str, policy_name: str, seed: int = 0, ks: tuple[int, ...] = CURVE_KS
+    data_dir: Path,
+    split: str,
+    policy_name: str,
+    seed: int = 0,
+    ks: tuple[int, ...] = CURVE_KS,
+    gripper: GripperModel = EVAL_GRIPPER,
 ) -> OfflineReport:
-    """Run the policy's detector on every view of the split and pool CR, CFR and AS."""
+    """Run the policy's detector for ``gripper`` on every view of the split and pool CR, CFR
+    and AS (CFR and AS judged with ``gripper``)."""
     from hggd_sim.detectors.registry import load_policy, make_detector
 
     policy = load_policy(policy_name)
-    detector = make_detector(policy)
+    detector = make_detector(policy, gripper)
     dirs = scene_dirs(Path(data_dir), split)
     if not dirs:
         raise HggdSimError(f"{data_dir}: no finished scenes in split '{split}'")
@@ -148,7 +159,7 @@ def evaluate_offline(
         for view_dir, obs, rng in scene_views(scene_dir, scene, k, seed):
             labels = read_view_labels(view_dir / "labels.npz").decode(obs.K, obs.T_world_camera, obs.depth_m)
             predictions = detector.detect(obs, rng)
-            judgements.append(judge(labels, predictions, geometry))
+            judgements.append(judge(labels, predictions, geometry, gripper=gripper))
     return OfflineReport(
         pooled(judgements),
         metric_curves(judgements, ks),
@@ -160,4 +171,5 @@ def evaluate_offline(
         split=split,
         seed=seed,
         labels_gripper=",".join(sorted(grippers)),
+        gripper=gripper.digest,
     )

@@ -33,9 +33,9 @@ import numpy as np
 
 from hggd_sim.atomic import atomic_savez
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.grasp.hulls import HullSet
 from hggd_sim.grasp.mesh_antipodal import SAMPLER_VERSION, AntipodalConfig, sample_antipodal_grasps
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.objects.prepare import grid_units, snap_to_grid
 from hggd_sim.paths import cache_root
 
@@ -60,15 +60,15 @@ def hulls_digest(obj: SimObject) -> str:
     return h.hexdigest()
 
 
-def entry_name(obj: SimObject, config: AntipodalConfig, sample_seed: int) -> str:
-    """The cache file name of one object's grasps: content hash, every parameter and the
-    sampler's version."""
+def entry_name(obj: SimObject, config: AntipodalConfig, sample_seed: int, gripper: GripperModel) -> str:
+    """The cache file name of one object's grasps: content hash, every parameter, the
+    sampler's version and the gripper's digest."""
     key = {
         "hulls": hulls_digest(obj),
         "config": asdict(config),
         "seed": int(sample_seed),
         "sampler": SAMPLER_VERSION,
-        "gripper": ROBOTIQ_2F85.digest,
+        "gripper": gripper.digest,
     }
     blob = json.dumps(key, sort_keys=True).encode()
     return f"{obj.mesh.content_hash[:16]}-{hashlib.sha256(blob).hexdigest()[:12]}.npz"
@@ -79,10 +79,11 @@ def default_cache_dir() -> Path:
 
 
 def sample_object_grasps(
-    obj: SimObject, config: AntipodalConfig, rng: np.random.Generator
+    obj: SimObject, config: AntipodalConfig, gripper: GripperModel, rng: np.random.Generator
 ) -> tuple[Grasps, np.ndarray]:
-    """Uncached sampling: (grasps in the object frame best first, mu_min (N,))."""
-    found = sample_antipodal_grasps(obj.mesh.trimesh(), HullSet.from_vertices(obj.hulls), rng, config)
+    """Uncached sampling for ``gripper``: (grasps in the object frame best first, mu_min (N,))."""
+    hulls = HullSet.from_vertices(obj.hulls)
+    found = sample_antipodal_grasps(obj.mesh.trimesh(), hulls, rng, config, gripper=gripper)
     return found.grasps, found.mu_min
 
 
@@ -124,21 +125,25 @@ def object_grasps(
     config: AntipodalConfig | None = None,
     sample_seed: int = 0,
     cache_dir: Path | None = None,
+    *,
+    gripper: GripperModel,
 ) -> Grasps:
-    """Antipodal grasps of one object in its own frame, best first (memory and disk cache).
+    """Antipodal grasps of one object in its own frame for ``gripper``, best first (memory
+    and disk cache).
 
     Args:
         obj: the object (prepared mesh and convex hulls, object frame).
         config: sampling parameters (part of the cache key); default ``AntipodalConfig()``.
         sample_seed: seed of the sampling, combined with the mesh hash (part of the key).
         cache_dir: folder of the entries; default ``cache_root() / "object_grasps"``.
+        gripper: the gripper the grasps are collision-free for (its digest is in the key).
 
     Returns:
         Grasps whose ``T_world_grasp`` holds object-frame poses (N, 4, 4), ``width_m`` and
         ``score`` (the force-closure quality); no ``object_id``.
     """
     config = config if config is not None else AntipodalConfig()
-    name = entry_name(obj, config, sample_seed)
+    name = entry_name(obj, config, sample_seed, gripper)
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     key = f"{root}/{name}"
     cached = _MEMORY.get(key)
@@ -149,7 +154,7 @@ def object_grasps(
     if grasps is None:
         entropy = int(obj.mesh.content_hash[:16], 16)
         rng = np.random.default_rng(np.random.SeedSequence([int(sample_seed), entropy]))
-        fresh, mu_min = sample_object_grasps(obj, config, rng)
+        fresh, mu_min = sample_object_grasps(obj, config, gripper, rng)
         _store(path, fresh, mu_min)
         grasps = _read(path) or fresh
     if len(_MEMORY) >= _MEMORY_LIMIT:

@@ -28,11 +28,11 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.grasp.hulls import HullSet
 from hggd_sim.grasp.mesh_antipodal import antipodal_scores
 from hggd_sim.grasp.nms import quaternion_distance
 from hggd_sim.grasp.raycast import SegmentCaster
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.labels.scene_labels import collision_free_mask
 from hggd_sim.scene import names
 from hggd_sim.transforms import invert, matrix_to_quat_wxyz
@@ -121,23 +121,25 @@ def coverage_rate(labels: Grasps, predictions: Grasps) -> float:
     return float(np.mean(first_cover_rank(labels, predictions) < len(predictions)))
 
 
-def collision_free(predictions: Grasps, geometry: SceneGeometry) -> np.ndarray:
-    """(N,) bool, the predictions free of the true hulls and the table (see module docstring)."""
+def collision_free(predictions: Grasps, geometry: SceneGeometry, *, gripper: GripperModel) -> np.ndarray:
+    """(N,) bool, the predictions free of the true hulls and the table for ``gripper`` (see
+    module docstring)."""
     if len(predictions) == 0:
         return np.zeros(0, dtype=bool)
     table = geometry.table_top_z if geometry.table_top_z is not None else -np.inf
-    return collision_free_mask(predictions, geometry.hulls, table)
+    return collision_free_mask(predictions, geometry.hulls, table, gripper=gripper)
 
 
-def antipodal_quality(predictions: Grasps, geometry: SceneGeometry) -> np.ndarray:
-    """(N,) the best force-closure quality of each prediction over the objects (0 if none held)."""
+def antipodal_quality(predictions: Grasps, geometry: SceneGeometry, *, gripper: GripperModel) -> np.ndarray:
+    """(N,) the best force-closure quality of each prediction over the objects (0 if none
+    held); objects farther than half ``gripper``'s stroke beyond their extent are skipped."""
     n = len(predictions)
     best = np.zeros(n)
     for mesh, T_wo in zip(geometry.meshes, geometry.T_world_object, strict=True):
         verts = np.asarray(mesh.vertices)
         mid = 0.5 * (verts.min(axis=0) + verts.max(axis=0))
         center = T_wo[:3, :3] @ mid + T_wo[:3, 3]
-        reach = float(np.linalg.norm(verts - mid, axis=1).max()) + 0.5 * ROBOTIQ_2F85.max_width_m
+        reach = float(np.linalg.norm(verts - mid, axis=1).max()) + 0.5 * gripper.max_width_m
         idx = np.flatnonzero(np.linalg.norm(predictions.centers - center, axis=1) <= reach)
         if len(idx) == 0:
             continue
@@ -175,18 +177,22 @@ class PredictionJudgement:
         return OfflineMetrics(cr, cfr, as_, m, k)
 
 
-def judge(labels: Grasps, predictions: Grasps, geometry: SceneGeometry) -> PredictionJudgement:
-    """Judge ranked predictions against one view's labels and the true geometry."""
+def judge(
+    labels: Grasps, predictions: Grasps, geometry: SceneGeometry, *, gripper: GripperModel
+) -> PredictionJudgement:
+    """Judge ranked predictions for ``gripper`` against one view's labels and the true geometry."""
     return PredictionJudgement(
         first_cover_rank(labels, predictions),
-        collision_free(predictions, geometry),
-        antipodal_quality(predictions, geometry),
+        collision_free(predictions, geometry, gripper=gripper),
+        antipodal_quality(predictions, geometry, gripper=gripper),
     )
 
 
-def offline_metrics(labels: Grasps, predictions: Grasps, geometry: SceneGeometry) -> OfflineMetrics:
-    """CR, CFR and AS of all predictions."""
-    return judge(labels, predictions, geometry).at_k()
+def offline_metrics(
+    labels: Grasps, predictions: Grasps, geometry: SceneGeometry, *, gripper: GripperModel
+) -> OfflineMetrics:
+    """CR, CFR and AS of all predictions for ``gripper``."""
+    return judge(labels, predictions, geometry, gripper=gripper).at_k()
 
 
 def pooled(judgements: Sequence[PredictionJudgement], k: int | None = None) -> OfflineMetrics:

@@ -20,7 +20,6 @@ from hggd_sim.detectors.filters import ExecutionLimits
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.render.observation import Observation
 
 #: The narrowest jaw width a stage works with, metres.
@@ -102,21 +101,21 @@ class StageContext:
 
     Attributes:
         obs: the observation the detector saw.
+        gripper: the gripper the grasps are for (its stroke, pads and boxes).
         limits: the execution limits of the pipeline's region and table stages.
         cloud: how the observed cloud is cropped and voxelised.
         cloud_camera: (M, 3) camera-frame points the detector chose to check against (HGGD's
             sampled scene cloud), or None for every valid pixel.
         checks: the pipeline's check stages (:class:`~hggd_sim.postprocess.stage.CheckStage`),
             in order, for the stages that move grasps and must keep them passing.
-        gripper: the gripper the grasps are for (its stroke, pads and boxes).
     """
 
     obs: Observation
+    gripper: GripperModel
     limits: ExecutionLimits = field(default_factory=ExecutionLimits)
     cloud: CloudSettings = field(default_factory=lambda: CloudSettings(voxel_m=0.005))
     cloud_camera: np.ndarray | None = None
     checks: tuple = ()
-    gripper: GripperModel = ROBOTIQ_2F85
 
     def passes(self, cands: Candidates, names: tuple[str, ...] = ()) -> np.ndarray:
         """(N,) bool: ``cands`` pass every check stage of the pipeline (only those named in

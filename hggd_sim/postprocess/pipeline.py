@@ -27,7 +27,6 @@ from hggd_sim.detectors.filters import ExecutionLimits
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.gripper import GripperModel
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.postprocess.candidates import Candidates, StageContext
 from hggd_sim.postprocess.centring import Centring
 from hggd_sim.postprocess.collision import CloudCollision, OpenGripper
@@ -115,10 +114,10 @@ class Pipeline:
         return ExecutionLimits(**changes)
 
     def context(
-        self, obs: Observation, cloud_camera: np.ndarray | None = None, gripper: GripperModel = ROBOTIQ_2F85
+        self, obs: Observation, cloud_camera: np.ndarray | None = None, *, gripper: GripperModel
     ) -> StageContext:
         checks = tuple(s for s in self.stages if is_check(s))
-        return StageContext(obs, self.limits(), self.cloud, cloud_camera, checks, gripper)
+        return StageContext(obs, gripper, self.limits(), self.cloud, cloud_camera, checks)
 
     def run(
         self,
@@ -126,7 +125,8 @@ class Pipeline:
         obs: Observation,
         contact_m: np.ndarray | None = None,
         cloud_camera: np.ndarray | None = None,
-        gripper: GripperModel = ROBOTIQ_2F85,
+        *,
+        gripper: GripperModel,
     ) -> PipelineResult:
         """Post-process a detector's raw grasps.
 
@@ -140,7 +140,7 @@ class Pipeline:
             gripper: the gripper that executes the grasps.
         """
         cands = Candidates.from_raw(raw, gripper, contact_m)
-        ctx = self.context(obs, cloud_camera, gripper)
+        ctx = self.context(obs, cloud_camera, gripper=gripper)
         removed: dict[str, list[Grasps]] = {s.name: [] for s in self.stages}
         stage_s: dict[str, float] = {}
         for stage in self.stages:

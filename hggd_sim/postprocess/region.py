@@ -85,13 +85,13 @@ class TableClearance(Stage):
 
     def apply(self, cands: Candidates, ctx: StageContext) -> StageOutput:
         limits = self._limits(ctx)
-        T, clear = lift_to_clear_table(cands.T, cands.contact_m, limits)
-        clear[clear] = table_free(T[clear], cands.width_m[clear], limits)
+        T, clear = lift_to_clear_table(cands.T, cands.contact_m, limits, ctx.gripper)
+        clear[clear] = table_free(T[clear], cands.width_m[clear], limits, ctx.gripper)
         lifted = cands.with_(T=T)
         return StageOutput(lifted[clear], cands[~clear].grasps)
 
     def check(self, cands: Candidates, ctx: StageContext) -> np.ndarray:
         limits = self._limits(ctx)
-        tip = lowest_fingertip_z(cands.T, cands.contact_m)
+        tip = lowest_fingertip_z(cands.T, cands.contact_m, ctx.gripper)
         above = tip >= limits.table_top_z + limits.table_clearance_m - HEIGHT_TOL_M
-        return above & table_free(cands.T, cands.width_m, limits)
+        return above & table_free(cands.T, cands.width_m, limits, ctx.gripper)

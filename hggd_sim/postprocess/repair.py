@@ -89,7 +89,7 @@ class Repair(Stage):
             return StageOutput(cands, cands[:0].grasps)
         back, side = np.array(repair_moves(s.back_m, s.side_m, s.step_m)).T
         idx = np.flatnonzero(todo)
-        allowed = back[None, :] <= max_back_m(cands.contact_m[idx], ctx.limits)[:, None] + 1e-9
+        allowed = back[None, :] <= max_back_m(cands.contact_m[idx], ctx.limits, ctx.gripper)[:, None] + 1e-9
         g, m = np.nonzero(allowed)  # g ascending, m ascending within each g: nearest first
         T = cands.T[idx[g]].copy()
         T[:, :3, 3] += side[m, None] * T[:, :3, 1] - back[m, None] * T[:, :3, 0]

@@ -18,6 +18,7 @@ import numpy as np
 
 from hggd_sim.detectors.base import Detector
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.postprocess.pipeline import Pipeline
 from hggd_sim.render.observation import Observation
 
@@ -28,14 +29,16 @@ class PostProcessedDetector:
     Attributes:
         detector: the wrapped detector.
         pipeline: its policy's pipeline.
+        gripper: the gripper the pipeline checks the grasps for.
         last_raw: the detector's raw grasps of the last call.
         last_removed: per stage name, the grasps the stage removed in the last call (world).
         last_timings: the detector's stage seconds and the pipeline's, by stage name.
     """
 
-    def __init__(self, detector: Detector, pipeline: Pipeline) -> None:
+    def __init__(self, detector: Detector, pipeline: Pipeline, gripper: GripperModel) -> None:
         self.detector = detector
         self.pipeline = pipeline
+        self.gripper = gripper
         self.name: str = detector.name
         self.privileged: bool = detector.privileged
         self.last_raw: Grasps = Grasps.empty()
@@ -54,7 +57,7 @@ class PostProcessedDetector:
         raw = self.detector.detect(obs, rng)
         contact = getattr(self.detector, "last_contact_m", None)
         cloud = getattr(self.detector, "last_cloud_camera", None)
-        result = self.pipeline.run(raw, obs, contact, cloud)
+        result = self.pipeline.run(raw, obs, contact, cloud, gripper=self.gripper)
         self.last_raw, self.last_removed = raw, result.removed
         timings = dict(getattr(self.detector, "last_timings", {}) or {})
         for name, seconds in result.stage_s.items():

@@ -34,7 +34,7 @@ import numpy as np
 from hggd_sim.config import lookup_dotted
 from hggd_sim.errors import ConfigError, HggdSimError
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp
 from hggd_sim.protocol.store import CONFIG_FILE, RunDirectoryError, config_differences, read_finished
 
@@ -141,7 +141,7 @@ def diagnose(
             f"task and policy resolve to {lookup_dotted(now.to_dict(), diffs[0])!r} now (rules, code or "
             "checkpoint changed since), so a replay would be another run"
         )
-    detector = make_detector(policy)
+    detector = make_detector(policy, task.gripper_model)
     if threads:
         import torch
 
@@ -158,17 +158,19 @@ def diagnose(
         def inspect(scene, obs, grasps, seen=seen, wanted=wanted):
             present = [scene.objects[i].name for i in scene.active_indices()]
             judge = len(seen) in wanted and object_name in present
-            seen.append(_judge(scene, grasps, detector.last_raw, object_name) if judge else None)
+            seen.append(
+                _judge(scene, grasps, detector.last_raw, object_name, task.gripper_model) if judge else None
+            )
 
         run_episode(setup, episode, stored[0].episode_seed, replayed.append, inspect=inspect)
         for row, again, state in zip(stored, replayed, seen, strict=False):
             if row.object_name == object_name and state is not None:
-                out.append(_diagnosis(row, again, state))
+                out.append(_diagnosis(row, again, state, task.gripper_model))
     return out
 
 
-def _judge(scene, returned: Grasps, candidates: Grasps, object_name: str) -> _Seen:
-    """Labels, cover counts and the judge's verdicts, on a copy of the scene's state."""
+def _judge(scene, returned: Grasps, candidates: Grasps, object_name: str, gripper: GripperModel) -> _Seen:
+    """Labels, cover counts and the judge's verdicts for ``gripper``, on a copy of the scene's state."""
     from hggd_sim.labels.offline_metrics import SceneGeometry, antipodal_quality, collision_free
     from hggd_sim.labels.scene_labels import scene_labels
 
@@ -177,26 +179,26 @@ def _judge(scene, returned: Grasps, candidates: Grasps, object_name: str) -> _Se
     mujoco.mj_copyData(data, scene.model, scene.data)
     probe = replace(scene, data=data, active=scene.active.copy())
     index = next(i for i, o in enumerate(probe.objects) if o.name == object_name and probe.active[i])
-    labels = scene_labels(probe)
+    labels = scene_labels(probe, gripper=gripper)
     labels = labels[labels.object_ids() == index]
     geometry = SceneGeometry.from_scene(probe)
-    quality = antipodal_quality(returned, geometry) if len(returned) else np.zeros(0)
-    free = collision_free(returned, geometry) if len(returned) else np.zeros(0, dtype=bool)
+    quality = antipodal_quality(returned, geometry, gripper=gripper) if len(returned) else np.zeros(0)
+    free = collision_free(returned, geometry, gripper=gripper) if len(returned) else np.zeros(0, dtype=bool)
     _torch_threads(threads)
     R = probe.object_pose(index)[:3, :3]
     return _Seen(R.T @ np.array([0.0, 0.0, 1.0]), labels, candidates, returned, quality, free)
 
 
-def _diagnosis(row: AttemptRecord, again: AttemptRecord, seen: _Seen) -> AttemptDiagnosis:
+def _diagnosis(
+    row: AttemptRecord, again: AttemptRecord, seen: _Seen, gripper: GripperModel
+) -> AttemptDiagnosis:
     from hggd_sim.labels.offline_metrics import first_cover_rank
 
     def covered(grasps: Grasps) -> int:
         if len(seen.labels) == 0 or len(grasps) == 0:
             return 0
         # Candidates wider than the gripper cover as the clipped grasp the filters would keep.
-        clipped = Grasps(
-            grasps.T_world_grasp, np.minimum(grasps.width_m, ROBOTIQ_2F85.max_width_m), grasps.score
-        )
+        clipped = Grasps(grasps.T_world_grasp, np.minimum(grasps.width_m, gripper.max_width_m), grasps.score)
         return int(np.sum(first_cover_rank(seen.labels, clipped) < len(grasps)))
 
     quality = free = None

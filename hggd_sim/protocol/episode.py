@@ -60,12 +60,16 @@ def run_episode(
             from hggd_sim.viz.episode_tap import EpisodeTap
 
             app_id = f"hggd_sim-{task.name}-{setup.policy}"
-            tap = EpisodeTap(recording, scene, app_id, np.random.default_rng(stepper.record_seq))
+            tap = EpisodeTap(
+                recording, scene, app_id, np.random.default_rng(stepper.record_seq), task.gripper_model
+            )
         try:
             while not stepper.done:
                 t0 = time.perf_counter()
                 obs = stepper.observe(segmentation=detector.privileged)
-                detection = run_detect(detector, obs, stepper.detect_rng)  # the privileged rule, checked
+                detection = run_detect(
+                    detector, obs, stepper.detect_rng, stepper.gripper
+                )  # the privileged rule, checked
                 grasps = detection.grasps
                 perception_s = time.perf_counter() - t0
                 if tap is not None:  # the scene has not moved since the observation

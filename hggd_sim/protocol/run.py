@@ -14,7 +14,7 @@ from typing import Any
 
 from hggd_sim.config import to_table
 from hggd_sim.detectors.registry import LATER_POLICY_FIELDS, PolicySpec, make_detector, policy_settings_dict
-from hggd_sim.grasp.robotiq_2f85 import EARLIER_GEOMETRY, ROBOTIQ_2F85
+from hggd_sim.grasp.robotiq_2f85 import EARLIER_GEOMETRY
 from hggd_sim.objects.decompose import EARLIER_DEFAULTS
 from hggd_sim.protocol.episode import EpisodeSetup, run_episode
 from hggd_sim.protocol.metrics import Summary
@@ -75,15 +75,15 @@ def describe_compute(config: RunConfig) -> str:
 
 
 def run_config(task: TaskSpec, policy: PolicySpec, seed: int, worker_threads: int | None = None) -> RunConfig:
-    """The run's config; its task settings also name the gripper model every collision test
-    uses (``gripper``, its :attr:`~hggd_sim.grasp.gripper.GripperModel.digest`), which is code,
+    """The run's config; its task settings name the task's gripper model by its
+    :attr:`~hggd_sim.grasp.gripper.GripperModel.digest` (``gripper``), which is code,
     not a setting, so that a run made with other gripper boxes is not resumed; its
     ``environment`` holds the package versions and :func:`torch_threads` (``worker_threads``:
     the torch threads each worker process sets, None where this process runs the episodes).
     Its ``earlier_values`` are :func:`earlier_values`."""
     settings = to_table(task)
     settings.pop("source", None)
-    settings["gripper"] = ROBOTIQ_2F85.digest
+    settings["gripper"] = task.gripper_model.digest
     return RunConfig(
         task=task.name,
         policy=policy.name,
@@ -123,7 +123,7 @@ def run(request: RunRequest, progress: bool = True) -> Summary:
         setup = EpisodeSetup(
             request.task,
             request.policy.name,
-            make_detector(request.policy),
+            make_detector(request.policy, request.task.gripper_model),
             ObjectPool.from_recipe(request.task.scene),
         )
         bar = tqdm(

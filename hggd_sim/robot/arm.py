@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
 from hggd_sim.robot.menagerie import GRIPPER_XML, UR5E_XML, menagerie_file
 
 PREFIX = "ur5e/"
@@ -35,9 +37,9 @@ BASE_BODY = PREFIX + "base"
 GRIPPER_BASE_BODY = GRIPPER_PREFIX + "base"
 PAD_GEOMS = tuple(GRIPPER_PREFIX + f"{side}_pad{i}" for side in ("left", "right") for i in (1, 2))
 
-#: Gripper actuator commands (the 2F-85's ctrlrange is 0..255).
-GRIPPER_OPEN = 0.0
-GRIPPER_CLOSED = 255.0
+#: The model of the gripper :func:`attach_robot` builds (Menagerie's 2F-85, :data:`GRIPPER_XML`);
+#: an episode's task must name this one (:class:`hggd_sim.protocol.stepper.EpisodeStepper` checks).
+ATTACHED_GRIPPER: GripperModel = ROBOTIQ_2F85
 
 
 @dataclass(frozen=True)
@@ -102,13 +104,15 @@ def attach_robot(
     world.attach(arm, prefix=PREFIX, frame=frame)
 
 
-def set_home(model: mujoco.MjModel, data: mujoco.MjData, placement: RobotPlacement) -> None:
-    """Put the arm in its home pose with the gripper open, and hold it there."""
+def set_home(
+    model: mujoco.MjModel, data: mujoco.MjData, placement: RobotPlacement, gripper: GripperModel
+) -> None:
+    """Put the arm in its home pose with ``gripper`` open, and hold it there."""
     for name, q in zip(ARM_JOINTS, placement.home_q, strict=True):
         data.qpos[model.joint(name).qposadr[0]] = q
     for name, q in zip(ARM_ACTUATORS, placement.home_q, strict=True):
         data.ctrl[model.actuator(name).id] = q
-    data.ctrl[model.actuator(GRIPPER_ACTUATOR).id] = GRIPPER_OPEN
+    data.ctrl[model.actuator(GRIPPER_ACTUATOR).id] = gripper.ctrl_open
     mujoco.mj_forward(model, data)
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hggd_sim.robot.arm import RobotPlacement, attach_robot, set_home
+from hggd_sim.robot.arm import ATTACHED_GRIPPER, RobotPlacement, attach_robot, set_home
 from hggd_sim.scene import names
 from hggd_sim.scene.physics import PhysicsOptions, apply_contact_options
 
@@ -86,6 +86,6 @@ def box_scene(
     placement = placement or RobotPlacement()
     model = box_scene_spec(boxes, placement, physics or PhysicsOptions()).compile()
     data = mujoco.MjData(model)
-    set_home(model, data, placement)
+    set_home(model, data, placement, ATTACHED_GRIPPER)
     mujoco.mj_step(model, data, int(round(settle_s / model.opt.timestep)))
     return model, data

@@ -31,7 +31,8 @@ import numpy as np
 
 from hggd_sim.errors import ConfigError, SimulationError
 from hggd_sim.grasp.grasps import Grasps
-from hggd_sim.robot.arm import GRIPPER_OPEN, RobotPlacement
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.robot.arm import ATTACHED_GRIPPER, RobotPlacement
 from hggd_sim.robot.handles import RobotHandles
 from hggd_sim.robot.ik import ArmIK, IKOptions
 from hggd_sim.robot.measurement import AttemptMeasurement
@@ -124,6 +125,7 @@ class GraspExecutor:
         model: the scene model (robot from :func:`attach_robot`, table, objects).
         placement: the robot placement the model was built with (for ``home_q``).
         options: timing and thresholds.
+        gripper: the model of the gripper on the arm (the one :func:`attach_robot` builds).
     """
 
     def __init__(
@@ -131,6 +133,7 @@ class GraspExecutor:
         model: mujoco.MjModel,
         placement: RobotPlacement | None = None,
         options: ExecutionOptions | None = None,
+        gripper: GripperModel = ATTACHED_GRIPPER,
     ) -> None:
         placement = placement or RobotPlacement()
         options = options or ExecutionOptions()
@@ -138,7 +141,7 @@ class GraspExecutor:
         self.options = options
         self.placement = placement
         self.home_q = np.asarray(placement.home_q, dtype=np.float64)
-        self.handles = RobotHandles.from_model(model)
+        self.handles = RobotHandles.from_model(model, gripper)
         self.ik = ArmIK(model, self.home_q, options.ik)
         self._scratch = mujoco.MjData(model)
         self.lead = servo_lead_s(model, self.handles.arm_ctrl)
@@ -151,7 +154,9 @@ class GraspExecutor:
         """IK and the kinematic collision check of one grasp from the current state."""
         q_start = data.qpos[self.handles.arm_qpos].copy()
         opt = self.options.planning
-        result = plan_grasp(self.ik, T_world_grasp, q_start, self.handles.table_top_z, width_m, opt)
+        result = plan_grasp(
+            self.ik, T_world_grasp, q_start, self.handles.table_top_z, self.handles.gripper, width_m, opt
+        )
         if result.plan is None:
             return result
         p = result.plan
@@ -225,7 +230,7 @@ class GraspExecutor:
     ) -> AttemptMeasurement:
         opt, h, m = self.options, self.handles, self.model
         centre = plan.T_world_pinch[:3, 3]
-        data.ctrl[h.gripper_ctrl] = GRIPPER_OPEN
+        data.ctrl[h.gripper_ctrl] = h.gripper.ctrl_open
         segments = [
             ("transit", self.timed(plan.transit, None, opt.transit_speed_rad_s), None),
             ("descent", self.timed(plan.descend, opt.descend_speed_m_s), None),

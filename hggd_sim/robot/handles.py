@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.robot.arm import (
     ARM_ACTUATORS,
     ARM_JOINTS,
@@ -33,6 +34,7 @@ class RobotHandles:
 
     Attributes:
         arm_qpos, arm_dof, arm_ctrl: (6,) qpos addresses, dof addresses, actuator ids.
+        gripper: the model of the gripper on the arm (its open and closed commands).
         gripper_ctrl: actuator id of the 2F-85.
         finger_qpos, finger_dof: qpos and dof addresses of the 2F-85's joints.
         driver_dof: dof address of the right driver joint (it stops when the fingers do).
@@ -50,6 +52,7 @@ class RobotHandles:
     arm_qpos: np.ndarray
     arm_dof: np.ndarray
     arm_ctrl: np.ndarray
+    gripper: GripperModel
     gripper_ctrl: int
     finger_qpos: np.ndarray
     finger_dof: np.ndarray
@@ -66,7 +69,16 @@ class RobotHandles:
     object_dof: np.ndarray
 
     @staticmethod
-    def from_model(model: mujoco.MjModel) -> RobotHandles:
+    def from_model(model: mujoco.MjModel, gripper: GripperModel) -> RobotHandles:
+        """Look the ids up in ``model``; ``gripper``'s open and closed commands must lie in the
+        gripper actuator's control range (a ValueError names both otherwise)."""
+        actuator = model.actuator(GRIPPER_ACTUATOR)
+        lo, hi = (float(v) for v in actuator.ctrlrange)
+        if not all(lo <= c <= hi for c in (gripper.ctrl_open, gripper.ctrl_closed)):
+            raise ValueError(
+                f"gripper model {gripper.name!r}: ctrl_open {gripper.ctrl_open} and ctrl_closed "
+                f"{gripper.ctrl_closed} must lie in {GRIPPER_ACTUATOR}'s ctrlrange [{lo}, {hi}]"
+            )
         arm_joints = [model.joint(n) for n in ARM_JOINTS]
         body_names = [model.body(b).name for b in range(model.nbody)]
         robot_body = np.array([n.startswith(PREFIX) for n in body_names])
@@ -93,7 +105,8 @@ class RobotHandles:
             arm_qpos=np.array([j.qposadr[0] for j in arm_joints]),
             arm_dof=np.array([j.dofadr[0] for j in arm_joints]),
             arm_ctrl=np.array([model.actuator(n).id for n in ARM_ACTUATORS]),
-            gripper_ctrl=model.actuator(GRIPPER_ACTUATOR).id,
+            gripper=gripper,
+            gripper_ctrl=actuator.id,
             finger_qpos=model.jnt_qposadr[fingers].copy(),
             finger_dof=model.jnt_dofadr[fingers].copy(),
             driver_dof=int(model.joint(GRIPPER_PREFIX + "right_driver_joint").dofadr[0]),

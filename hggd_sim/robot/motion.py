@@ -13,7 +13,6 @@ import mujoco
 import numpy as np
 
 from hggd_sim.errors import SimulationError
-from hggd_sim.robot.arm import GRIPPER_CLOSED, GRIPPER_OPEN
 from hggd_sim.robot.handles import RobotHandles
 from hggd_sim.robot.state_checks import robot_scene_contacts, state_invalid, warning_counts
 
@@ -107,7 +106,7 @@ def move_gripper(
         The time it took, seconds.
     """
     dt = model.opt.timestep
-    data.ctrl[handles.gripper_ctrl] = GRIPPER_CLOSED if close else GRIPPER_OPEN
+    data.ctrl[handles.gripper_ctrl] = handles.gripper.ctrl_closed if close else handles.gripper.ctrl_open
     still = 0
     k = 0
     for k in range(int(round(max_s / dt))):

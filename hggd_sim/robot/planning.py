@@ -30,7 +30,7 @@ import numpy as np
 
 from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.frames import flip_symmetric, pinch_pose_from_grasp
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.robot.handles import RobotHandles
 from hggd_sim.robot.ik import ArmIK, IKResult
 
@@ -108,6 +108,7 @@ def plan_grasp(
     T_world_grasp: np.ndarray,
     q_start: np.ndarray,
     table_top_z: float,
+    gripper: GripperModel,
     width_m: float | None = None,
     options: PlanningOptions = PlanningOptions(),
 ) -> PlanResult:
@@ -122,7 +123,7 @@ def plan_grasp(
     twins.sort(key=lambda T: -float(pinch_pose_from_grasp(T)[:3, 0] @ x_now))
     reason = ""
     for T in twins:
-        result = _plan_one(ik, T, q_start, table_top_z, width_m, options)
+        result = _plan_one(ik, T, q_start, table_top_z, gripper, width_m, options)
         if result.plan is not None:
             return result
         reason = reason or result.reason
@@ -134,10 +135,11 @@ def _plan_one(
     T_world_grasp: np.ndarray,
     q_start: np.ndarray,
     table_top_z: float,
+    gripper: GripperModel,
     width_m: float | None,
     options: PlanningOptions,
 ) -> PlanResult:
-    clearance = fingertip_table_clearance(T_world_grasp, table_top_z, width_m, options)
+    clearance = fingertip_table_clearance(T_world_grasp, table_top_z, gripper, width_m, options)
     if clearance < options.fingertip_clearance_m:
         return PlanResult(None, f"closing fingertips {1000 * clearance:.1f} mm above the table")
     grasp = pinch_pose_from_grasp(T_world_grasp)
@@ -209,6 +211,7 @@ def _plan_via(
 def fingertip_table_clearance(
     T_world_grasp: np.ndarray,
     table_top_z: float,
+    gripper: GripperModel,
     width_m: float | None = None,
     options: PlanningOptions = PlanningOptions(),
 ) -> float:
@@ -218,8 +221,8 @@ def fingertip_table_clearance(
     zero when ``width_m`` is None).
     """
     end = 0.0 if width_m is None else max(0.0, width_m - options.closing_margin_m)
-    widths = np.linspace(ROBOTIQ_2F85.max_gap_m, min(end, ROBOTIQ_2F85.max_gap_m), 6)
-    corners = ROBOTIQ_2F85.boxes(widths).corners().reshape(-1, 3)
+    widths = np.linspace(gripper.max_gap_m, min(end, gripper.max_gap_m), 6)
+    corners = gripper.boxes(widths).corners().reshape(-1, 3)
     z = corners @ T_world_grasp[2, :3] + T_world_grasp[2, 3]
     return float(z.min() - table_top_z)
 

@@ -12,7 +12,6 @@ import mujoco
 import numpy as np
 
 from hggd_sim.errors import SimulationError
-from hggd_sim.robot.arm import GRIPPER_OPEN
 from hggd_sim.robot.execute import GraspExecutor
 from hggd_sim.robot.handles import RobotHandles
 from hggd_sim.robot.motion import StepGuard, follow, move_gripper
@@ -79,5 +78,5 @@ def _teleport_home(executor: GraspExecutor, data: mujoco.MjData) -> None:
     data.ctrl[h.arm_ctrl] = executor.home_q
     data.qpos[h.finger_qpos] = executor.model.qpos0[h.finger_qpos]
     data.qvel[h.finger_dof] = 0.0
-    data.ctrl[h.gripper_ctrl] = GRIPPER_OPEN
+    data.ctrl[h.gripper_ctrl] = h.gripper.ctrl_open
     mujoco.mj_forward(executor.model, data)

@@ -19,7 +19,7 @@ from hggd_sim.objects.decompose import DecompositionParams
 from hggd_sim.objects.library import ObjectPhysics, SimObject, load_object
 from hggd_sim.objects.sets import resolve_objects
 from hggd_sim.objects.source import ObjectSource
-from hggd_sim.robot.arm import RobotPlacement, set_home
+from hggd_sim.robot.arm import ATTACHED_GRIPPER, RobotPlacement, set_home
 from hggd_sim.scene import names
 from hggd_sim.scene.builder import build_spec
 from hggd_sim.scene.recipe import SceneRecipe, SettleSpec
@@ -197,7 +197,7 @@ def _candidate(
     data = mujoco.MjData(model)
     scene = Scene(model, data, objects, recipe, seed, robot, np.ones(len(objects), dtype=bool), k)
     if robot is not None:
-        set_home(model, data, robot)
+        set_home(model, data, robot, ATTACHED_GRIPPER)
     mujoco.mj_forward(model, data)
     try:
         settle(scene, recipe.settle)

@@ -163,7 +163,9 @@ def run_cell(
 
 def episode_setup(task: TaskSpec, policy: PolicySpec) -> EpisodeSetup:
     """What a worker builds once per cell: the detector and the object pool."""
-    return EpisodeSetup(task, policy.name, make_detector(policy), ObjectPool.from_recipe(task.scene))
+    return EpisodeSetup(
+        task, policy.name, make_detector(policy, task.gripper_model), ObjectPool.from_recipe(task.scene)
+    )
 
 
 def episode_rows(setup: EpisodeSetup, episode: int, seed: int) -> tuple[list[AttemptRecord], EpisodeRecord]:

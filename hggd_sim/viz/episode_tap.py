@@ -1,6 +1,6 @@
 """Recording a live episode: the scene by name, its motion, and each attempt on both timelines.
 
-    tap = EpisodeTap(path, scene, app_id, np.random.default_rng(record_seq))
+    tap = EpisodeTap(path, scene, app_id, np.random.default_rng(record_seq), gripper)
     obs = observe(); tap.observed(k, obs)          # at detection time
     grasps = detector.detect(obs, rng)
     step = stepper.attempt(grasps, ...)
@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 
 from hggd_sim.grasp.grasps import Grasps
+from hggd_sim.grasp.gripper import GripperModel
 from hggd_sim.render.observation import Observation
 from hggd_sim.render.pointcloud import depth_to_world_points
 from hggd_sim.robot.handles import RobotHandles
@@ -49,6 +50,7 @@ class EpisodeTap:
         scene: the built scene (``model``, ``data``, ``objects``, ``active``).
         app_id: the rerun application id.
         rng: draws the recorded cloud subsets.
+        gripper: the model of the gripper on the arm (the task's).
         period_s: sim seconds between two pose ticks.
     """
 
@@ -58,13 +60,14 @@ class EpisodeTap:
         scene: HasObjects,
         app_id: str,
         rng: np.random.Generator,
+        gripper: GripperModel,
         period_s: float = POSE_PERIOD_S,
         recording_id: str | None = None,
     ) -> None:
         self.scene, self.rng, self.period_s = scene, rng, float(period_s)
         self.recorder = EpisodeRecorder(path, app_id, recording_id)
         self.layout = scene_layout(scene)
-        self.handles = RobotHandles.from_model(scene.model)
+        self.handles = RobotHandles.from_model(scene.model, gripper)
         self._scratch = mujoco.MjData(scene.model)
         self._paths = [ent.path_str(b.path) for b in self.layout.bodies]
         self._body_ids = self.layout.body_ids()
