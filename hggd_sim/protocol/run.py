@@ -18,7 +18,7 @@ from hggd_sim.grasp.robotiq_2f85 import EARLIER_GEOMETRY
 from hggd_sim.objects.decompose import EARLIER_DEFAULTS
 from hggd_sim.protocol.episode import EpisodeSetup, run_episode
 from hggd_sim.protocol.metrics import Summary
-from hggd_sim.protocol.store import UNRECORDED, RunConfig, RunStore, current_environment, existing_run_error
+from hggd_sim.protocol.store import UNRECORDED, RunConfig, RunStore, current_environment
 from hggd_sim.scene.generate import ObjectPool
 from hggd_sim.task import TaskSpec
 
@@ -114,11 +114,9 @@ def run(request: RunRequest, progress: bool = True) -> Summary:
 
     out = Path(request.out)
     config = run_config(request.task, request.policy, request.seed)
-    if (out / "config.json").exists() and not request.resume:
-        raise existing_run_error(out, config)
     if progress:
         print(describe_compute(config), file=sys.stderr)
-    with RunStore.open(out, config) as store:
+    with RunStore.open(out, config, resume=request.resume) as store:
         todo = store.remaining(request.episodes)
         setup = EpisodeSetup(
             request.task,

@@ -257,18 +257,21 @@ class RunStore:
         self._episode_file: IO[bytes] | None = open(root / EPISODES_FILE, "ab")
 
     @staticmethod
-    def open(out_dir: str | os.PathLike[str], config: RunConfig) -> RunStore:
-        """Create a run directory, or resume the run already in it.
+    def open(out_dir: str | os.PathLike[str], config: RunConfig, resume: bool = True) -> RunStore:
+        """Create a run directory, or resume the run already in it (``resume``).
 
         Raises:
+            RunDirectoryError: the directory holds a run and ``resume`` is false
+                (:func:`existing_run_error`), or it holds other files but no config.json.
             RunConfigMismatch: config.json exists and differs from ``config``.
-            RunDirectoryError: the directory holds other files but no config.json.
             RecordError: a row other than the last of a file is unreadable, or the finished
                 episodes' rows are inconsistent.
         """
         root = Path(out_dir)
         config_path = root / CONFIG_FILE
         if config_path.exists():
+            if not resume:
+                raise existing_run_error(root, config)
             _check_same_config(config_path, config)
             return _resume(root, config)
         if root.exists():

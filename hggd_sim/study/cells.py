@@ -126,9 +126,7 @@ def run_cell(
     from tqdm import tqdm
 
     config = run_config(cell.task, cell.policy, seed, worker_threads=worker_torch_threads(workers))
-    if (cell.out / "config.json").exists() and not resume:
-        raise existing_run_error(cell.out, config)
-    with RunStore.open(cell.out, config) as store:
+    with RunStore.open(cell.out, config, resume=resume) as store:
         todo = store.remaining(episodes)
         if not todo:
             return store.write_summary()

@@ -36,7 +36,7 @@ from hggd_sim.errors import HggdSimError
 from hggd_sim.protocol.metrics import Summary
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord
 from hggd_sim.protocol.run import run_config
-from hggd_sim.protocol.store import RunStore, episode_seed, existing_run_error
+from hggd_sim.protocol.store import RunStore, episode_seed
 from hggd_sim.study.cells import (
     Cell,
     append_episode_rows,
@@ -150,9 +150,7 @@ def run_cell_ray(
     if workers is not None and workers < 1:
         raise HggdSimError(f"workers must be at least 1, got {workers}")
     config = run_config(cell.task, cell.policy, seed, worker_threads=1)
-    if (cell.out / "config.json").exists() and not resume:
-        raise existing_run_error(cell.out, config)
-    with RunStore.open(cell.out, config) as store:
+    with RunStore.open(cell.out, config, resume=resume) as store:
         todo = store.remaining(episodes)
         if not todo:
             return store.write_summary()
