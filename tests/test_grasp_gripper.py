@@ -52,10 +52,10 @@ def test_batched_widths_match_single_calls():
 def _simulated_gripper():
     mujoco = pytest.importorskip("mujoco")
     from hggd_sim.errors import AssetError
-    from hggd_sim.robot.menagerie import GRIPPER_XML, menagerie_file
+    from hggd_sim.robot.menagerie import menagerie_file
 
     try:
-        path = menagerie_file(GRIPPER_XML)
+        path = menagerie_file(ROBOTIQ_2F85.mjcf.xml)
     except AssetError as exc:
         pytest.skip(str(exc))
     model = mujoco.MjModel.from_xml_path(str(path))

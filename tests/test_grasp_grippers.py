@@ -72,3 +72,33 @@ def test_make_detector_hands_the_gripper_to_the_pipeline_and_the_detector():
         make_detector(load_policy("oracle"), NARROW)
     with pytest.raises(ConfigError, match="max_width_m.*exceeds gripper 'narrow'"):
         make_detector(load_policy("random"), NARROW)
+
+
+def test_the_robot_handles_find_the_elements_the_gripper_model_names():
+    model, _ = box_scene([], gripper=NARROW)
+    h = RobotHandles.from_model(model, NARROW)
+    mjcf = NARROW.mjcf
+    assert model.actuator(h.gripper_ctrl).name == "ur5e/gripper/" + mjcf.actuator
+    assert model.site(h.pinch_site).name == "ur5e/gripper/" + mjcf.pinch_site
+    pads = {model.geom(g).name for g in np.flatnonzero(h.pad_geom)}
+    assert pads == {"ur5e/gripper/" + n for n in mjcf.pad_geoms}
+    # The pads get the torsional friction the arm asks for (the stock file has condim 3).
+    assert set(model.geom_condim[h.pad_geom]) == {4}
+    for side, bodies in enumerate(mjcf.finger_bodies, start=1):
+        on_side = {model.body(model.geom_bodyid[g]).name for g in np.flatnonzero(h.finger_side == side)}
+        assert on_side and on_side <= {"ur5e/gripper/" + b for b in bodies}
+    driver = model.joint("ur5e/gripper/" + mjcf.driver_joint)
+    assert h.driver_dof == driver.dofadr[0]
+
+
+def test_a_gripper_naming_elements_its_file_lacks_is_refused():
+    from hggd_sim.grasp.gripper import GripperMjcf
+    from hggd_sim.robot.arm import load_arm_with_gripper
+
+    odd = replace(ROBOTIQ_2F85, mjcf=replace(ROBOTIQ_2F85.mjcf, pad_geoms=("left_pad1", "palm_pad")))
+    with pytest.raises(ValueError, match=r"no pad geom \['palm_pad'\] in robotiq_2f85/2f85\.xml"):
+        load_arm_with_gripper(odd)
+    with pytest.raises(ValueError, match="finger_bodies must be"):
+        GripperMjcf("a.xml", "base", "pinch", "act", ("pad",), (("left",), ()), "driver")
+    with pytest.raises(ValueError, match="xml must name an .xml file"):
+        replace(ROBOTIQ_2F85.mjcf, xml="robotiq_2f85")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
-from hggd_sim.robot.arm import PINCH_SITE, PREFIX, RobotPlacement, attach_robot, set_home
+from hggd_sim.robot.arm import PREFIX, RobotPlacement, attach_robot, pinch_site, set_home
 from hggd_sim.robot.box_scene import box_scene
 
 #: Half fields of view of the observation camera, degrees (vertical 42, horizontal 69).
@@ -68,7 +68,7 @@ def test_home_pose_is_outside_the_camera_view(scene, eye) -> None:
 def test_home_pinch_points_down_beside_the_workspace(scene) -> None:
     model, data = scene
     set_home(model, data, RobotPlacement(), ROBOTIQ_2F85)
-    site = model.site(PINCH_SITE).id
+    site = model.site(pinch_site(ROBOTIQ_2F85)).id
     np.testing.assert_allclose(data.site_xpos[site], (-0.265, 0.134, 0.309), atol=2e-3)
     approach = data.site_xmat[site].reshape(3, 3)[:, 2]
     assert approach[2] < -0.999
@@ -77,7 +77,7 @@ def test_home_pinch_points_down_beside_the_workspace(scene) -> None:
 @pytest.mark.parametrize("gravcomp", [True, False])
 def test_gravcomp_option(gravcomp: bool) -> None:
     spec = mujoco.MjSpec()
-    attach_robot(spec, RobotPlacement(), gravcomp=gravcomp)
+    attach_robot(spec, RobotPlacement(), ROBOTIQ_2F85, gravcomp=gravcomp)
     model = spec.compile()
     robot = [b for b in range(model.nbody) if model.body(b).name.startswith(PREFIX)]
     assert len(robot) == 21

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from hggd_sim.grasp.frames import top_down_grasp
-from hggd_sim.robot.arm import PINCH_SITE, RobotPlacement
+from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
+from hggd_sim.robot.arm import RobotPlacement, pinch_site
 from hggd_sim.robot.box_scene import box_scene
 from hggd_sim.robot.ik import ArmIK, IKOptions
 from hggd_sim.robot.planning import line_poses
@@ -43,7 +44,7 @@ def scene_pinch_pose(model: mujoco.MjModel, q: np.ndarray) -> np.ndarray:
     data = mujoco.MjData(model)
     data.qpos[:6] = q
     mujoco.mj_kinematics(model, data)
-    site = model.site(PINCH_SITE).id
+    site = model.site(pinch_site(ROBOTIQ_2F85)).id
     T = np.eye(4)
     T[:3, :3] = data.site_xmat[site].reshape(3, 3)
     T[:3, 3] = data.site_xpos[site]

@@ -53,6 +53,45 @@ class GripperBoxes:
         return self.center[..., None, :] + signs * self.half_extent[..., None, :]
 
 
+@dataclass(frozen=True)
+class GripperMjcf:
+    """What the simulation takes from a gripper's MJCF file; names as in the file, unprefixed.
+
+    :func:`hggd_sim.robot.arm.attach_robot` attaches the file's model at the arm's flange
+    site and prefixes every name (``ur5e/gripper/``); the robot handles find these in it.
+
+    Attributes:
+        xml: the file relative to the Menagerie root (``robotiq_2f85/2f85.xml``, found by
+            :func:`hggd_sim.robot.menagerie.menagerie_file`).
+        base_body: the body that mounts on the flange (the frame of ``pinch_in_base_m``).
+        pinch_site: the site at the grasp origin, midway between the pads.
+        actuator: the one actuator that opens and closes the fingers (``ctrl_open`` and
+            ``ctrl_closed`` of the model are its commands).
+        pad_geoms: the finger-pad collision geoms; their contact dimensionality is set on
+            attaching.
+        finger_bodies: (left, right) distal finger bodies, rigid with the pads: an object
+            touching both sides is between the fingers.
+        driver_joint: a finger joint that stops when the fingers do.
+    """
+
+    xml: str
+    base_body: str
+    pinch_site: str
+    actuator: str
+    pad_geoms: tuple[str, ...]
+    finger_bodies: tuple[tuple[str, ...], tuple[str, ...]]
+    driver_joint: str
+
+    def __post_init__(self) -> None:
+        where = f"gripper MJCF {self.xml!r}"
+        if not self.xml.endswith(".xml"):
+            raise ValueError(f"{where}: xml must name an .xml file")
+        if not self.pad_geoms:
+            raise ValueError(f"{where}: pad_geoms must name at least one geom")
+        if len(self.finger_bodies) != 2 or not all(self.finger_bodies):
+            raise ValueError(f"{where}: finger_bodies must be (left, right), each naming a body")
+
+
 #: (width_m (...,), already clipped to [0, max_gap_m]) -> (lower, upper), each (..., B, 3),
 #: grasp frame, metres.
 BoxGeometry = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -80,6 +119,7 @@ class GripperModel:
         ctrl_open, ctrl_closed: the simulated actuator's commands for open and closed.
         pinch_in_base_m: distance of the pinch site (the grasp origin) from the gripper's
             base body along its approach axis, metres.
+        mjcf: the simulated model's file and element names (:class:`GripperMjcf`).
         digest: a hash of every number the boxes are made from (:func:`geometry_digest`);
             caches, labels and runs record it, so a changed model never reads old entries.
         box_geometry: the boxes at an opening (:data:`BoxGeometry`).
@@ -97,6 +137,7 @@ class GripperModel:
     ctrl_open: float
     ctrl_closed: float
     pinch_in_base_m: float
+    mjcf: GripperMjcf
     digest: str
     box_geometry: BoxGeometry
     tip_geometry: TipGeometry

@@ -21,6 +21,11 @@ GRIPPERS: dict[str, GripperModel] = {
 }
 
 
+def default_gripper() -> GripperModel:
+    """The model of :data:`DEFAULT_GRIPPER`, for code that builds a robot when no task names one."""
+    return GRIPPERS[DEFAULT_GRIPPER]
+
+
 def gripper_by_name(name: str, where: str = "") -> GripperModel:
     """The registered gripper model called ``name``.
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hggd_sim.grasp.gripper import GripperModel, geometry_digest
+from hggd_sim.grasp.gripper import GripperMjcf, GripperModel, geometry_digest
 
 #: Distance of the ``pinch`` site from the 2F-85 ``base`` body along its +z (2f85.xml), metres.
 PINCH_IN_BASE_M = 0.145
@@ -163,6 +163,18 @@ ROBOTIQ_2F85 = GripperModel(
     ctrl_open=0.0,
     ctrl_closed=255.0,
     pinch_in_base_m=PINCH_IN_BASE_M,
+    mjcf=GripperMjcf(
+        xml="robotiq_2f85/2f85.xml",
+        base_body="base",
+        pinch_site="pinch",
+        actuator="fingers_actuator",
+        pad_geoms=tuple(f"{side}_pad{i}" for side in ("left", "right") for i in (1, 2)),
+        finger_bodies=tuple(
+            tuple(f"{side}_{part}" for part in ("follower", "pad", "silicone_pad"))
+            for side in ("left", "right")
+        ),
+        driver_joint="right_driver_joint",
+    ),
     digest=geometry_digest(
         {
             "table": _LINK_TABLE_MM.tolist(),

@@ -168,7 +168,7 @@ def generate_scene(spec: DatasetSpec, k: int, out: Path) -> dict:
     task = scene_task(spec.objects, k)
     seed = scene_seed(spec.seed, k)
     try:
-        scene = build_scene(task.scene, seed)
+        scene = build_scene(task.scene, seed, gripper=task.gripper_model)
     except SceneError as exc:
         row = {"id": scene_id(k), "split": scene_split(spec, k), "labels": 0, "views": []}
         row.update(failed=str(exc), seconds=time.perf_counter() - t0)

@@ -106,7 +106,7 @@ def restore_scene(scene_dir: Path):
     meta = json.loads((scene_dir / "scene.json").read_text())
     decomposition = recorded_decomposition(meta, str(scene_dir / "scene.json"))
     task = scene_task(meta["objects_spec"], int(meta["index"]), decomposition)
-    scene = build_scene(task.scene, int(meta["scene_seed"]))
+    scene = build_scene(task.scene, int(meta["scene_seed"]), gripper=task.gripper_model)
     recorded = [o["name"] for o in meta["objects"]]
     if [o.name for o in scene.objects] != recorded:
         raise HggdSimError(f"{scene_dir}: rebuilt scene has other objects than scene.json ({recorded})")

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hggd_sim.errors import ConfigError, HggdSimError
+from hggd_sim.errors import HggdSimError
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.protocol import success
 from hggd_sim.protocol.outcomes import Outcome
@@ -26,7 +26,6 @@ from hggd_sim.protocol.records import AttemptRecord, ChosenGrasp, EndReason, Epi
 from hggd_sim.protocol.success import SuccessRule, Verdict
 from hggd_sim.render.observation import Observation
 from hggd_sim.render.observer import Observer
-from hggd_sim.robot.arm import ATTACHED_GRIPPER
 from hggd_sim.robot.execute import ExecutionOptions, GraspExecutor
 from hggd_sim.robot.measurement import AttemptMeasurement
 from hggd_sim.robot.reset import return_home
@@ -74,14 +73,8 @@ class EpisodeStepper:
 
     def __init__(self, task: TaskSpec, pool: ObjectPool, episode: int, episode_seed: int) -> None:
         self.gripper = task.gripper_model
-        if self.gripper is not ATTACHED_GRIPPER:
-            raise ConfigError(
-                task.source,
-                "gripper",
-                f"{task.gripper!r} is not the gripper the simulated arm carries ({ATTACHED_GRIPPER.name})",
-            )
         self.task, self.episode, self.episode_seed = task, episode, episode_seed
-        self.scene = build_scene(task.scene, episode_seed, pool)
+        self.scene = build_scene(task.scene, episode_seed, pool, gripper=self.gripper)
         noise_seq, detect_seq, self.record_seq = np.random.SeedSequence([episode_seed, 1]).spawn(3)
         self.noise_rng = np.random.default_rng(noise_seq)
         self.detect_rng = np.random.default_rng(detect_seq)

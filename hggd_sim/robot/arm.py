@@ -1,7 +1,8 @@
-"""Assemble the UR5e with the Robotiq 2F-85 at its flange, as an MjSpec.
+"""Assemble the UR5e with a gripper at its flange, as an MjSpec.
 
 Names in the compiled model carry the prefix :data:`PREFIX` (``ur5e/``) and the gripper's
-``ur5e/gripper/``. Everything a controller needs to look up is named here, once.
+``ur5e/gripper/``. The arm's names are here; the gripper's come from its model
+(:class:`hggd_sim.grasp.gripper.GripperMjcf`), prefixed by :func:`gripper_name`.
 """
 
 from __future__ import annotations
@@ -12,8 +13,7 @@ import mujoco
 import numpy as np
 
 from hggd_sim.grasp.gripper import GripperModel
-from hggd_sim.grasp.robotiq_2f85 import ROBOTIQ_2F85
-from hggd_sim.robot.menagerie import GRIPPER_XML, UR5E_XML, menagerie_file
+from hggd_sim.robot.menagerie import UR5E_XML, menagerie_file
 
 PREFIX = "ur5e/"
 GRIPPER_PREFIX = PREFIX + "gripper/"
@@ -31,15 +31,17 @@ ARM_JOINTS = tuple(
 ARM_ACTUATORS = tuple(
     PREFIX + n for n in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 )
-GRIPPER_ACTUATOR = GRIPPER_PREFIX + "fingers_actuator"
-PINCH_SITE = GRIPPER_PREFIX + "pinch"
 BASE_BODY = PREFIX + "base"
-GRIPPER_BASE_BODY = GRIPPER_PREFIX + "base"
-PAD_GEOMS = tuple(GRIPPER_PREFIX + f"{side}_pad{i}" for side in ("left", "right") for i in (1, 2))
 
-#: The model of the gripper :func:`attach_robot` builds (Menagerie's 2F-85, :data:`GRIPPER_XML`);
-#: an episode's task must name this one (:class:`hggd_sim.protocol.stepper.EpisodeStepper` checks).
-ATTACHED_GRIPPER: GripperModel = ROBOTIQ_2F85
+
+def gripper_name(name: str) -> str:
+    """The scene-model name of the gripper element ``name`` (as in its MJCF file)."""
+    return GRIPPER_PREFIX + name
+
+
+def pinch_site(gripper: GripperModel) -> str:
+    """The scene-model name of ``gripper``'s pinch site (the grasp origin)."""
+    return gripper_name(gripper.mjcf.pinch_site)
 
 
 @dataclass(frozen=True)
@@ -59,23 +61,30 @@ class RobotPlacement:
     home_q: tuple[float, ...] = (0.0, -1.9, 1.9, -1.571, -1.571, 0.0)
 
 
-def load_arm_with_gripper(pad_condim: int = 4, gravcomp: bool = True) -> mujoco.MjSpec:
-    """The Menagerie UR5e spec with the 2F-85 attached at ``attachment_site``.
+def load_arm_with_gripper(gripper: GripperModel, pad_condim: int = 4, gravcomp: bool = True) -> mujoco.MjSpec:
+    """The Menagerie UR5e spec with ``gripper``'s MJCF attached at ``attachment_site``.
 
     Args:
-        pad_condim: contact dimensionality of the finger pads. The stock pads use 3, which
-            lets heavy objects swing in the grip; 4 adds torsional friction.
+        gripper: the model whose ``mjcf`` names the file and its pad geoms.
+        pad_condim: contact dimensionality of the finger pads. The 2F-85's stock pads use 3,
+            which lets heavy objects swing in the grip; 4 adds torsional friction.
         gravcomp: compensate gravity on every robot body (MuJoCo ``body.gravcomp = 1``, a
             passive force). Without it the position servos sag by g(q)/kp, about 1 cm at
             the pinch site; with it they track the setpoints to well under a millimetre.
     """
     arm = mujoco.MjSpec.from_file(str(menagerie_file(UR5E_XML)))
-    gripper = mujoco.MjSpec.from_file(str(menagerie_file(GRIPPER_XML)))
-    for geom in gripper.geoms:
-        if geom.name.endswith(("_pad1", "_pad2")):
+    hand = mujoco.MjSpec.from_file(str(menagerie_file(gripper.mjcf.xml)))
+    pads = set(gripper.mjcf.pad_geoms)
+    missing = pads - {geom.name for geom in hand.geoms}
+    if missing:
+        raise ValueError(
+            f"gripper model {gripper.name!r}: no pad geom {sorted(missing)} in {gripper.mjcf.xml}"
+        )
+    for geom in hand.geoms:
+        if geom.name in pads:
             geom.condim = pad_condim
-    _match_options(gripper, arm)
-    arm.attach(gripper, site=arm.site("attachment_site"), prefix="gripper/")
+    _match_options(hand, arm)
+    arm.attach(hand, site=arm.site("attachment_site"), prefix=GRIPPER_PREFIX.removeprefix(PREFIX))
     for body in arm.bodies:
         if body.name != "world":
             body.gravcomp = 1.0 if gravcomp else 0.0
@@ -86,15 +95,19 @@ def load_arm_with_gripper(pad_condim: int = 4, gravcomp: bool = True) -> mujoco.
 
 
 def attach_robot(
-    world: mujoco.MjSpec, placement: RobotPlacement, pad_condim: int = 4, gravcomp: bool = True
+    world: mujoco.MjSpec,
+    placement: RobotPlacement,
+    gripper: GripperModel,
+    pad_condim: int = 4,
+    gravcomp: bool = True,
 ) -> None:
-    """Attach the arm and gripper to ``world`` at ``placement`` (in place).
+    """Attach the arm and ``gripper`` to ``world`` at ``placement`` (in place).
 
     Solver options are not inherited from attached children: the caller sets them on the
     top spec (see :func:`hggd_sim.scene.physics.apply_contact_options`). ``pad_condim`` and
     ``gravcomp`` are passed to :func:`load_arm_with_gripper`.
     """
-    arm = load_arm_with_gripper(pad_condim, gravcomp)
+    arm = load_arm_with_gripper(gripper, pad_condim, gravcomp)
     _match_options(arm, world)
     half = 0.5 * placement.base_yaw
     # Menagerie's base body carries quat (0, 0, 0, -1); a frame yaw composes with it.
@@ -112,7 +125,7 @@ def set_home(
         data.qpos[model.joint(name).qposadr[0]] = q
     for name, q in zip(ARM_ACTUATORS, placement.home_q, strict=True):
         data.ctrl[model.actuator(name).id] = q
-    data.ctrl[model.actuator(GRIPPER_ACTUATOR).id] = gripper.ctrl_open
+    data.ctrl[model.actuator(gripper_name(gripper.mjcf.actuator)).id] = gripper.ctrl_open
     mujoco.mj_forward(model, data)
 
 

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hggd_sim.robot.arm import ATTACHED_GRIPPER, RobotPlacement, attach_robot, set_home
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.grasp.grippers import default_gripper
+from hggd_sim.robot.arm import RobotPlacement, attach_robot, set_home
 from hggd_sim.scene import names
 from hggd_sim.scene.physics import PhysicsOptions, apply_contact_options
 
@@ -45,8 +47,9 @@ def box_scene_spec(
     boxes: Sequence[BoxSpec],
     placement: RobotPlacement,
     physics: PhysicsOptions,
+    gripper: GripperModel,
 ) -> mujoco.MjSpec:
-    """The scene as a spec (see the module docstring)."""
+    """The scene as a spec with ``gripper`` on the arm (see the module docstring)."""
     spec = mujoco.MjSpec()
     apply_contact_options(spec, physics)
     spec.worldbody.add_geom(
@@ -56,7 +59,7 @@ def box_scene_spec(
         pos=[0.0, 0.0, names.TABLE_TOP_Z - TABLE_HALF_M[2]],
         friction=[1.0, 0.005, 0.0001],
     )
-    attach_robot(spec, placement)
+    attach_robot(spec, placement, gripper)
     for i, box in enumerate(boxes):
         half = 0.5 * box.yaw_rad
         body = spec.worldbody.add_body(
@@ -81,11 +84,16 @@ def box_scene(
     placement: RobotPlacement | None = None,
     physics: PhysicsOptions | None = None,
     settle_s: float = 0.2,
+    gripper: GripperModel | None = None,
 ) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    """Compile the scene, put the robot at home and let the boxes settle for ``settle_s``."""
+    """Compile the scene, put the robot at home and let the boxes settle for ``settle_s``.
+
+    ``gripper`` is the one on the arm (None: the registry's default).
+    """
     placement = placement or RobotPlacement()
-    model = box_scene_spec(boxes, placement, physics or PhysicsOptions()).compile()
+    gripper = gripper if gripper is not None else default_gripper()
+    model = box_scene_spec(boxes, placement, physics or PhysicsOptions(), gripper).compile()
     data = mujoco.MjData(model)
-    set_home(model, data, placement, ATTACHED_GRIPPER)
+    set_home(model, data, placement, gripper)
     mujoco.mj_step(model, data, int(round(settle_s / model.opt.timestep)))
     return model, data

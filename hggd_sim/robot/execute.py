@@ -32,7 +32,8 @@ import numpy as np
 from hggd_sim.errors import ConfigError, SimulationError
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.grasp.gripper import GripperModel
-from hggd_sim.robot.arm import ATTACHED_GRIPPER, RobotPlacement
+from hggd_sim.grasp.grippers import default_gripper
+from hggd_sim.robot.arm import RobotPlacement
 from hggd_sim.robot.handles import RobotHandles
 from hggd_sim.robot.ik import ArmIK, IKOptions
 from hggd_sim.robot.measurement import AttemptMeasurement
@@ -125,7 +126,8 @@ class GraspExecutor:
         model: the scene model (robot from :func:`attach_robot`, table, objects).
         placement: the robot placement the model was built with (for ``home_q``).
         options: timing and thresholds.
-        gripper: the model of the gripper on the arm (the one :func:`attach_robot` builds).
+        gripper: the model of the gripper the model's robot carries (the one passed to
+            :func:`attach_robot`; None: the registry's default).
     """
 
     def __init__(
@@ -133,8 +135,9 @@ class GraspExecutor:
         model: mujoco.MjModel,
         placement: RobotPlacement | None = None,
         options: ExecutionOptions | None = None,
-        gripper: GripperModel = ATTACHED_GRIPPER,
+        gripper: GripperModel | None = None,
     ) -> None:
+        gripper = gripper if gripper is not None else default_gripper()
         placement = placement or RobotPlacement()
         options = options or ExecutionOptions()
         self.model = model
@@ -142,7 +145,7 @@ class GraspExecutor:
         self.placement = placement
         self.home_q = np.asarray(placement.home_q, dtype=np.float64)
         self.handles = RobotHandles.from_model(model, gripper)
-        self.ik = ArmIK(model, self.home_q, options.ik)
+        self.ik = ArmIK(model, self.home_q, options.ik, gripper)
         self._scratch = mujoco.MjData(model)
         self.lead = servo_lead_s(model, self.handles.arm_ctrl)
 

@@ -1,6 +1,7 @@
 """Ids of the robot and scene elements in a compiled scene model, looked up once.
 
-The robot is found through the names of :mod:`hggd_sim.robot.arm`, the objects and the
+The robot is found through the names of :mod:`hggd_sim.robot.arm` and of the gripper
+model's MJCF (:class:`hggd_sim.grasp.gripper.GripperMjcf`), the objects and the
 table through :mod:`hggd_sim.scene.names`. Everything here is an array a per-step check can
 index without a Python loop.
 """
@@ -13,19 +14,8 @@ import mujoco
 import numpy as np
 
 from hggd_sim.grasp.gripper import GripperModel
-from hggd_sim.robot.arm import (
-    ARM_ACTUATORS,
-    ARM_JOINTS,
-    GRIPPER_ACTUATOR,
-    GRIPPER_PREFIX,
-    PAD_GEOMS,
-    PINCH_SITE,
-    PREFIX,
-)
+from hggd_sim.robot.arm import ARM_ACTUATORS, ARM_JOINTS, GRIPPER_PREFIX, PREFIX, gripper_name, pinch_site
 from hggd_sim.scene import names
-
-#: Distal finger bodies: an object touching both sides is between the fingers.
-_FINGER_TIP_BODIES = ("follower", "pad", "silicone_pad")
 
 
 @dataclass(frozen=True)
@@ -35,12 +25,12 @@ class RobotHandles:
     Attributes:
         arm_qpos, arm_dof, arm_ctrl: (6,) qpos addresses, dof addresses, actuator ids.
         gripper: the model of the gripper on the arm (its open and closed commands).
-        gripper_ctrl: actuator id of the 2F-85.
-        finger_qpos, finger_dof: qpos and dof addresses of the 2F-85's joints.
-        driver_dof: dof address of the right driver joint (it stops when the fingers do).
+        gripper_ctrl: actuator id of the gripper (``gripper.mjcf.actuator``).
+        finger_qpos, finger_dof: qpos and dof addresses of the gripper's joints.
+        driver_dof: dof address of ``gripper.mjcf.driver_joint`` (it stops when the fingers do).
         pinch_site: site id of the pinch site.
         robot_geom: (ngeom,) bool, geoms on a robot body.
-        pad_geom: (ngeom,) bool, the four finger-pad boxes.
+        pad_geom: (ngeom,) bool, the finger-pad geoms (``gripper.mjcf.pad_geoms``).
         finger_side: (ngeom,) int8, 1 on the left distal finger, 2 on the right, 0 elsewhere.
         geom_object: (ngeom,) int, object index of each geom, -1 for non-objects.
         table_geom: id of the ``table`` geom, or -1.
@@ -72,22 +62,23 @@ class RobotHandles:
     def from_model(model: mujoco.MjModel, gripper: GripperModel) -> RobotHandles:
         """Look the ids up in ``model``; ``gripper``'s open and closed commands must lie in the
         gripper actuator's control range (a ValueError names both otherwise)."""
-        actuator = model.actuator(GRIPPER_ACTUATOR)
+        mjcf = gripper.mjcf
+        actuator = model.actuator(gripper_name(mjcf.actuator))
         lo, hi = (float(v) for v in actuator.ctrlrange)
         if not all(lo <= c <= hi for c in (gripper.ctrl_open, gripper.ctrl_closed)):
             raise ValueError(
                 f"gripper model {gripper.name!r}: ctrl_open {gripper.ctrl_open} and ctrl_closed "
-                f"{gripper.ctrl_closed} must lie in {GRIPPER_ACTUATOR}'s ctrlrange [{lo}, {hi}]"
+                f"{gripper.ctrl_closed} must lie in {actuator.name}'s ctrlrange [{lo}, {hi}]"
             )
         arm_joints = [model.joint(n) for n in ARM_JOINTS]
         body_names = [model.body(b).name for b in range(model.nbody)]
         robot_body = np.array([n.startswith(PREFIX) for n in body_names])
         side = np.zeros(model.nbody, dtype=np.int8)
-        for k, s in enumerate(("left", "right"), start=1):
-            for part in _FINGER_TIP_BODIES:
-                side[model.body(f"{GRIPPER_PREFIX}{s}_{part}").id] = k
+        for k, bodies in enumerate(mjcf.finger_bodies, start=1):
+            for body in bodies:
+                side[model.body(gripper_name(body)).id] = k
         pad = np.zeros(model.ngeom, dtype=bool)
-        pad[[model.geom(n).id for n in PAD_GEOMS]] = True
+        pad[[model.geom(gripper_name(n)).id for n in mjcf.pad_geoms]] = True
         objects: list[int] = []
         while True:
             bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, names.object_body(len(objects)))
@@ -109,8 +100,8 @@ class RobotHandles:
             gripper_ctrl=actuator.id,
             finger_qpos=model.jnt_qposadr[fingers].copy(),
             finger_dof=model.jnt_dofadr[fingers].copy(),
-            driver_dof=int(model.joint(GRIPPER_PREFIX + "right_driver_joint").dofadr[0]),
-            pinch_site=model.site(PINCH_SITE).id,
+            driver_dof=int(model.joint(gripper_name(mjcf.driver_joint)).dofadr[0]),
+            pinch_site=model.site(pinch_site(gripper)).id,
             robot_geom=robot_body[model.geom_bodyid],
             pad_geom=pad,
             finger_side=side[model.geom_bodyid],

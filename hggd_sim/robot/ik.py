@@ -1,13 +1,13 @@
-"""Inverse kinematics of the UR5e to a pose of the 2F-85 pinch site, with mink.
+"""Inverse kinematics of the UR5e to a pose of the gripper's pinch site, with mink.
 
 Design choice: IK runs on a separate *arm-only* kinematic model, not on the scene model.
-It is the same Menagerie UR5e + 2F-85 with the gripper's joints, tendon, equalities and
+It is the same Menagerie UR5e + gripper with the gripper's joints, tendon, equalities and
 actuators removed (fingers fixed open), plus a copy of the scene's ``table`` geom. So the
 configuration is exactly the 6 arm joints (nq = nv = 6): the gripper and the objects
 cannot move by construction, the QP is 6x6 and one solve takes well under a millisecond.
 The robot base pose and the table geom are copied from the scene model, so the two
 models agree on the world frame. The compiled template is cached per table geom (type,
-size, pose), so a new scene on the same table costs a model copy, not a recompile.
+size, pose) and gripper, so a new scene on the same table costs a model copy, not a recompile.
 
 Tasks and limits: a ``FrameTask`` on the pinch site, a ``PostureTask`` with a small cost
 towards home (it only matters near singularities) and a ``ConfigurationLimit``. Steps are
@@ -33,7 +33,9 @@ import mink
 import mujoco
 import numpy as np
 
-from hggd_sim.robot.arm import ARM_JOINTS, BASE_BODY, PINCH_SITE, PREFIX, load_arm_with_gripper
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.grasp.grippers import default_gripper
+from hggd_sim.robot.arm import ARM_JOINTS, BASE_BODY, PREFIX, load_arm_with_gripper, pinch_site
 from hggd_sim.scene.names import TABLE_GEOM
 from hggd_sim.transforms import rotation_angle
 
@@ -102,11 +104,17 @@ class ArmIK:
             and, optionally, the geom ``table``.
         home_q: (6,) joint angles the posture task pulls towards.
         options: solver settings.
+        gripper: the model of the gripper on the arm (None: the registry's default).
     """
 
     def __init__(
-        self, scene_model: mujoco.MjModel, home_q: np.ndarray, options: IKOptions = IKOptions()
+        self,
+        scene_model: mujoco.MjModel,
+        home_q: np.ndarray,
+        options: IKOptions = IKOptions(),
+        gripper: GripperModel | None = None,
     ) -> None:
+        gripper = gripper if gripper is not None else default_gripper()
         self.options = options
         scene_data = mujoco.MjData(scene_model)
         mujoco.mj_kinematics(scene_model, scene_data)
@@ -121,7 +129,7 @@ class ArmIK:
                 *(float(v) for v in scene_data.geom_xpos[table_id]),
                 *(float(v) for v in quat),
             )
-        self.model = copy.copy(_arm_template(table_key))
+        self.model = copy.copy(_arm_template(gripper, table_key))
         # The base is a moving body for MuJoCo, so its pose can be set after compiling;
         # static world geoms such as the table cannot (their poses are fixed at compile).
         base = scene_model.body(BASE_BODY).id
@@ -129,10 +137,9 @@ class ArmIK:
         self.model.body_pos[ik_base] = scene_data.xpos[base]
         self.model.body_quat[ik_base] = scene_data.xquat[base]
         self.configuration = mink.Configuration(self.model)
-        self._site = self.model.site(PINCH_SITE.removeprefix(PREFIX)).id
-        self._frame_task = mink.FrameTask(
-            PINCH_SITE.removeprefix(PREFIX), "site", position_cost=1.0, orientation_cost=1.0
-        )
+        site = pinch_site(gripper).removeprefix(PREFIX)
+        self._site = self.model.site(site).id
+        self._frame_task = mink.FrameTask(site, "site", position_cost=1.0, orientation_cost=1.0)
         self._tasks: list[mink.Task] = [self._frame_task]
         if options.posture_cost > 0:
             posture = mink.PostureTask(self.model, cost=options.posture_cost)
@@ -222,12 +229,12 @@ class ArmIK:
 
 
 @functools.lru_cache(maxsize=4)
-def _arm_template(table_key: tuple[float, ...] | None) -> mujoco.MjModel:
-    """The arm-only model: the UR5e + 2F-85 with the fingers fixed, and a table geom.
+def _arm_template(gripper: GripperModel, table_key: tuple[float, ...] | None) -> mujoco.MjModel:
+    """The arm-only model: the UR5e + ``gripper`` with the fingers fixed, and a table geom.
 
     ``table_key`` is (geom type, size (3), world position (3), world quaternion (4)).
     """
-    spec = load_arm_with_gripper()
+    spec = load_arm_with_gripper(gripper)
     for element in [*spec.actuators, *spec.tendons, *spec.equalities, *spec.sensors]:
         spec.delete(element)
     arm_joints = {name.removeprefix(PREFIX) for name in ARM_JOINTS}

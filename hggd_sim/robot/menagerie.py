@@ -12,8 +12,8 @@ from pathlib import Path
 
 from hggd_sim.errors import AssetError
 
+#: The arm; a gripper's file is its model's ``mjcf.xml`` (:class:`hggd_sim.grasp.gripper.GripperMjcf`).
 UR5E_XML = "universal_robots_ur5e/ur5e.xml"
-GRIPPER_XML = "robotiq_2f85/2f85.xml"
 
 
 def _candidate_roots() -> list[tuple[str, Path]]:

@@ -14,6 +14,8 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.grasp.grippers import default_gripper
 from hggd_sim.objects.library import SimObject, hull_volume
 from hggd_sim.render.camera import CameraSpec, mujoco_from_opencv_camera
 from hggd_sim.robot.arm import RobotPlacement, attach_robot
@@ -179,8 +181,10 @@ def build_spec(
     physics: PhysicsOptions,
     robot: RobotPlacement | None,
     pile_box_half: float | None = None,
+    gripper: GripperModel | None = None,
 ) -> mujoco.MjSpec:
-    """The whole scene. ``poses`` are (pos (3,), quat wxyz (4,)) initial object poses."""
+    """The whole scene. ``poses`` are (pos (3,), quat wxyz (4,)) initial object poses; the
+    robot (where ``robot`` is given) carries ``gripper`` (None: the registry's default)."""
     spec = mujoco.MjSpec()
     spec.modelname = "hggd_sim_scene"
     spec.compiler.autolimits = True
@@ -191,7 +195,7 @@ def build_spec(
     if pile_box_half is not None:
         _add_pile_box(spec, pile_box_half)
     if robot is not None:
-        attach_robot(spec, robot)
+        attach_robot(spec, robot, gripper if gripper is not None else default_gripper())
     _add_park_shelf(spec, len(objects))
     for i, (obj, (pos, quat)) in enumerate(zip(objects, poses)):
         _add_object(spec, i, obj, pos, quat, physics)

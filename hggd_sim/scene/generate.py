@@ -15,11 +15,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hggd_sim.errors import HggdSimError, SceneError, SimulationError
+from hggd_sim.grasp.gripper import GripperModel
+from hggd_sim.grasp.grippers import default_gripper
 from hggd_sim.objects.decompose import DecompositionParams
 from hggd_sim.objects.library import ObjectPhysics, SimObject, load_object
 from hggd_sim.objects.sets import resolve_objects
 from hggd_sim.objects.source import ObjectSource
-from hggd_sim.robot.arm import ATTACHED_GRIPPER, RobotPlacement, set_home
+from hggd_sim.robot.arm import RobotPlacement, set_home
 from hggd_sim.scene import names
 from hggd_sim.scene.builder import build_spec
 from hggd_sim.scene.recipe import SceneRecipe, SettleSpec
@@ -176,7 +178,12 @@ def settle(scene: Scene, spec: SettleSpec, chunk_steps: int = 10) -> float:
 
 
 def _candidate(
-    pool: ObjectPool, recipe: SceneRecipe, seed: int, k: int, robot: RobotPlacement | None
+    pool: ObjectPool,
+    recipe: SceneRecipe,
+    seed: int,
+    k: int,
+    robot: RobotPlacement | None,
+    gripper: GripperModel,
 ) -> Scene | None:
     rng = np.random.default_rng(np.random.SeedSequence([seed, k]))
     lo, hi = recipe.num_objects
@@ -192,12 +199,12 @@ def _candidate(
             raise HggdSimError(pool.unusable_message())
         if len(objects) < lo:
             return None
-    spec = build_spec(objects, poses, recipe.camera, recipe.physics, robot, box_half)
+    spec = build_spec(objects, poses, recipe.camera, recipe.physics, robot, box_half, gripper)
     model = spec.compile()
     data = mujoco.MjData(model)
     scene = Scene(model, data, objects, recipe, seed, robot, np.ones(len(objects), dtype=bool), k)
     if robot is not None:
-        set_home(model, data, robot, ATTACHED_GRIPPER)
+        set_home(model, data, robot, gripper)
     mujoco.mj_forward(model, data)
     try:
         settle(scene, recipe.settle)
@@ -222,11 +229,14 @@ def build_scene(
     seed: int,
     pool: ObjectPool | None = None,
     robot: RobotPlacement | None = RobotPlacement(),
+    gripper: GripperModel | None = None,
 ) -> Scene:
-    """A settled scene of ``recipe`` for ``seed`` (deterministic on one machine)."""
+    """A settled scene of ``recipe`` for ``seed`` (deterministic on one machine), its robot
+    carrying ``gripper`` (None: the registry's default; a task passes its ``gripper_model``)."""
     pool = pool if pool is not None else ObjectPool.from_recipe(recipe)
+    gripper = gripper if gripper is not None else default_gripper()
     for k in range(recipe.max_resamples):
-        scene = _candidate(pool, recipe, seed, k, robot)
+        scene = _candidate(pool, recipe, seed, k, robot, gripper)
         if scene is not None:
             return scene
     raise SceneError(f"no valid {recipe.layout} scene for seed {seed} in {recipe.max_resamples} candidates")

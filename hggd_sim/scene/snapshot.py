@@ -15,7 +15,7 @@ from hggd_sim.task import TaskSpec
 def write_scene_snapshot(task: TaskSpec, seed: int, out: Path, record: bool = False) -> dict[str, Path]:
     """Build the task's scene for ``seed``, render it, and write ``rgb.png``, ``depth.npy``,
     ``camera.json``, ``scene.json`` (and ``scene.rrd`` with ``record``)."""
-    scene = build_scene(task.scene, seed)
+    scene = build_scene(task.scene, seed, gripper=task.gripper_model)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
     with Observer(scene) as observer:
         obs = observer.observe(rng, segmentation=True)
