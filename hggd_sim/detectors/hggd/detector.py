@@ -122,9 +122,6 @@ class _CheckpointDetector:
         elif s.fused_nmg:
             self.nmg = FusedNMG(self.model.nmg)
         self.last_timings: dict[str, float] = {}
-        #: The network's grasps of the last call, its raw grasps (world frame, predicted jaw
-        #: widths unclipped; the wrapper's ``last_raw``).
-        self.last_candidates: Grasps = Grasps.empty()
         #: (M, 3) the camera-frame scene cloud of the last call, or None (every valid pixel).
         self.last_cloud_camera: np.ndarray | None = None
 
@@ -136,10 +133,10 @@ class _CheckpointDetector:
             return self._detect(obs, rng)
 
     def _raw(self, T: np.ndarray, width: np.ndarray, score: np.ndarray, cloud_camera=None) -> Grasps:
-        """The raw grasps of one call (world frame, predicted widths), kept for diagnosis."""
-        self.last_candidates = Grasps(T, np.asarray(width, np.float64), np.asarray(score, np.float64))
+        """The raw grasps of one call (world frame, predicted widths); the cloud they came
+        from is kept for the pipeline's cloud stages."""
         self.last_cloud_camera = cloud_camera
-        return self.last_candidates
+        return Grasps(T, np.asarray(width, np.float64), np.asarray(score, np.float64))
 
 
 class HggdDetector(_CheckpointDetector):
