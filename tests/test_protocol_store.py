@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+import hggd_sim
 from hggd_sim.errors import ConfigError
 from hggd_sim.protocol.outcomes import Outcome
 from hggd_sim.protocol.records import (
@@ -297,7 +298,12 @@ def test_a_run_made_before_a_switch_resumes_only_with_the_value_its_maker_names(
 def test_the_store_knows_no_detector_fields():
     from hggd_sim.protocol import store
 
-    assert set(store.STORE_EARLIER_VALUES) == {"environment", "environment.compute", "environment.cpu"}
+    assert set(store.STORE_EARLIER_VALUES) == {
+        "environment",
+        "environment.compute",
+        "environment.cpu",
+        "environment.hggd_sim",
+    }
     assert "policy_settings.checkpoint_sha256" in earlier_values()
 
 
@@ -368,7 +374,38 @@ def test_a_new_run_records_its_environment(tmp_path):
     assert env["mujoco"] == mujoco.__version__ and env["python"] == platform.python_version()
     assert {"mink", "numpy", "scipy", "torch"} <= set(env) and env["numpy"] == np.__version__
     assert env["torch_threads"] == 0  # the random policy does not use torch
+    assert env["hggd_sim"].startswith(hggd_sim.__version__)
     assert RunConfig.from_dict(json.loads((out / "config.json").read_text())).environment == env
+    # Another commit of the code alone does not block a resume.
+    later = RunConfig.from_dict(json.loads((out / "config.json").read_text()))
+    later.environment["hggd_sim"] = "9.9.9+g0123456789ab"
+    RunStore.open(out, later).close()
+
+
+def test_the_code_revision_names_the_commit_of_a_checkout(tmp_path):
+    import shutil
+    import subprocess
+
+    from hggd_sim.machine import code_revision
+
+    assert code_revision(str(tmp_path)) == hggd_sim.__version__  # not a checkout: the version alone
+    if shutil.which("git") is None:
+        pytest.skip("no git on this machine")
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(tmp_path), *args], capture_output=True, text=True, check=True)
+
+    git("init", "-q")
+    (tmp_path / "a.txt").write_text("a")
+    git("add", "a.txt")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "a")
+    head = git("rev-parse", "--short=12", "HEAD").stdout.strip()
+    code_revision.cache_clear()
+    assert code_revision(str(tmp_path)) == f"{hggd_sim.__version__}+g{head}"
+    (tmp_path / "a.txt").write_text("b")
+    code_revision.cache_clear()
+    assert code_revision(str(tmp_path)) == f"{hggd_sim.__version__}+g{head}.dirty"
+    code_revision.cache_clear()
 
 
 def test_torch_threads_are_the_policys_then_the_workers_then_torchs(tmp_path):

@@ -32,7 +32,7 @@ import numpy as np
 from hggd_sim.atomic import TMP_SUFFIX, atomic_write_bytes, atomic_write_text
 from hggd_sim.config import differing_fields, lookup_dotted
 from hggd_sim.errors import ConfigError, HggdSimError
-from hggd_sim.machine import cpu_name
+from hggd_sim.machine import code_revision, cpu_name
 from hggd_sim.protocol.metrics import Summary, check_consistent, summarize
 from hggd_sim.protocol.records import AttemptRecord, EpisodeRecord, RecordError
 
@@ -62,10 +62,12 @@ STORE_EARLIER_VALUES = {
     "environment": UNRECORDED,
     "environment.compute": UNRECORDED,
     "environment.cpu": UNRECORDED,
+    "environment.hggd_sim": UNRECORDED,
 }
 #: Recorded for the reader, not compared on resume: the same settings and package versions
-#: on another machine of the same compute (``environment.compute``) may finish a run.
-INFORMATIONAL_FIELDS = ("environment.cpu",)
+#: on another machine of the same compute (``environment.compute``), or with a later commit
+#: that changes no setting, may finish a run.
+INFORMATIONAL_FIELDS = ("environment.cpu", "environment.hggd_sim")
 #: The packages whose versions decide a run's numbers, recorded in its config.json
 #: (``environment``); constraints.txt pins the versions the committed results were made with.
 ENVIRONMENT_PACKAGES = ("mujoco", "mink", "numpy", "scipy", "torch")
@@ -77,7 +79,8 @@ def current_environment(torch_threads: int = 0, compute: Mapping[str, Any] | Non
     a package that is not installed is left out), ``torch_threads``, the intra-op threads
     torch runs the policy with (0: the policy does not use torch), ``compute``, what the
     policy's device, precision and runtime resolved to where it has them, and ``cpu``, the
-    machine's CPU (:func:`hggd_sim.machine.cpu_name`; not compared on resume).
+    machine's CPU (:func:`hggd_sim.machine.cpu_name`), and ``hggd_sim``, the code's version
+    and commit (:func:`hggd_sim.machine.code_revision`); these two are not compared on resume.
 
     Both decide the numbers: mujoco 4.1.0 gives other results than 4.0.1, and HGGD's results
     change with torch's thread count (the order of float reductions changes).
@@ -94,6 +97,7 @@ def current_environment(torch_threads: int = 0, compute: Mapping[str, Any] | Non
     if compute:
         env["compute"] = dict(compute)
     env["cpu"] = cpu_name()
+    env["hggd_sim"] = code_revision()
     return env
 
 
