@@ -340,6 +340,30 @@ def test_a_run_made_with_other_gripper_boxes_is_not_resumed(tmp_path):
     assert err.value.field == "task_settings.gripper"
 
 
+def test_a_run_is_not_resumed_once_its_object_set_names_other_objects(tmp_path, monkeypatch):
+    from hggd_sim.detectors.registry import load_policy
+    from hggd_sim.objects import sets
+    from hggd_sim.protocol import run as run_module
+    from hggd_sim.task import load_task
+
+    out = tmp_path / "run"
+    task, policy = load_task("pile").with_objects("ycb-test"), load_policy("random")
+    config = run_module.run_config(task, policy, 0)
+    assert config.task_settings["objects_digest"] == run_module.objects_digest("ycb-test")
+    assert run_module.objects_digest("ycb-test") != run_module.objects_digest("ycb-train")
+    RunStore.open(out, config).close()
+    RunStore.open(out, run_module.run_config(task, policy, 0)).close()  # the same objects: resumes
+    one_less = sets.resolve_objects("ycb-test")[1:]
+    monkeypatch.setattr(run_module, "resolve_objects", lambda spec: one_less)
+    with pytest.raises(RunConfigMismatch) as err:
+        RunStore.open(out, run_module.run_config(task, policy, 0))
+    assert err.value.field == "task_settings.objects_digest"
+    stored = json.loads((out / "config.json").read_text())
+    del stored["task_settings"]["objects_digest"]  # as written before the field existed
+    (out / "config.json").write_text(json.dumps(stored))
+    RunStore.open(out, run_module.run_config(task, policy, 0)).close()
+
+
 def test_a_run_made_under_older_episode_rules_is_not_resumed(tmp_path):
     out = tmp_path / "run"
     RunStore.open(out, CONFIG).close()

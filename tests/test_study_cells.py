@@ -28,10 +28,29 @@ def test_spec_loads_and_names_bad_fields(tmp_path, tiny_experiment):
         ('tasks = ["TASK"]\npolicies = ["oracle"]\nepisode = 3', "episode"),
         ('tasks = ["TASK"]\npolicies = ["oracle"]\n[only]\npile = ["oracle"]', "only.pile"),
         ('tasks = ["TASK"]\npolicies = ["oracle"]\n[only]\n"TASK" = ["random"]', "only.TASK"),
+        ('tasks = ["TASK"]\npolicies = ["oracle"]\n[task_episodes]\npile = 3', "task_episodes.pile"),
+        ('tasks = ["TASK"]\npolicies = ["oracle"]\n[task_episodes]\n"TASK" = 0', "task_episodes.TASK"),
     ]:
         with pytest.raises(ConfigError) as err:
             load_experiment(tiny_experiment(body))
         assert err.value.field == field.replace("TASK", str(tmp_path / "tiny.toml"))
+
+
+def test_a_task_can_have_its_own_episode_count(tmp_path):
+    spec = load_experiment(REPO_ROOT / "experiments" / "benchmark.toml")
+    assert spec.task_episodes and set(spec.task_episodes) <= set(spec.tasks)
+    counts = {c.out.name: c.episodes for c in experiment_cells(spec, tmp_path)}
+    for name, n in counts.items():
+        task = name.split("-")[0]
+        assert n == spec.task_episodes.get(task, spec.episodes)
+    assert len(set(counts.values())) == 2  # the pile's and the packed's
+    # --episodes sets every cell's count, the tasks' own ones included.
+    quick = spec.with_overrides(episodes=2)
+    assert {c.episodes for c in experiment_cells(quick, tmp_path)} == {2}
+    assert quick.task_episodes == {}
+    # A task left out by an override takes its own count with it.
+    pile_only = spec.with_overrides(tasks=("pile",))
+    assert "packed" not in pile_only.task_episodes
 
 
 def test_only_restricts_a_task_to_some_policies(tmp_path):

@@ -7,6 +7,7 @@ of an interrupted one are dropped and it is run again from its start.
 
 from __future__ import annotations
 
+import hashlib
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +17,7 @@ from hggd_sim.config import to_table
 from hggd_sim.detectors.registry import LATER_POLICY_FIELDS, PolicySpec, make_detector, policy_settings_dict
 from hggd_sim.grasp.robotiq_2f85 import EARLIER_GEOMETRY
 from hggd_sim.objects.decompose import EARLIER_DEFAULTS
+from hggd_sim.objects.sets import resolve_objects
 from hggd_sim.protocol.episode import EpisodeSetup, run_episode
 from hggd_sim.protocol.metrics import Summary
 from hggd_sim.protocol.store import UNRECORDED, RunConfig, RunStore, current_environment
@@ -80,10 +82,13 @@ def run_config(task: TaskSpec, policy: PolicySpec, seed: int, worker_threads: in
     not a setting, so that a run made with other gripper boxes is not resumed; its
     ``environment`` holds the package versions and :func:`torch_threads` (``worker_threads``:
     the torch threads each worker process sets, None where this process runs the episodes).
-    Its ``earlier_values`` are :func:`earlier_values`."""
+    Its task settings also hold ``objects_digest`` (:func:`objects_digest`), so that a run is
+    not resumed once its object set names other objects. Its ``earlier_values`` are
+    :func:`earlier_values`."""
     settings = to_table(task)
     settings.pop("source", None)
     settings["gripper"] = task.gripper_model.digest
+    settings["objects_digest"] = objects_digest(task.scene.objects)
     return RunConfig(
         task=task.name,
         policy=policy.name,
@@ -95,14 +100,23 @@ def run_config(task: TaskSpec, policy: PolicySpec, seed: int, worker_threads: in
     )
 
 
+def objects_digest(spec: str) -> str:
+    """sha256 of the sorted names of the objects the set spec resolves to: which objects a
+    run draws from (a set's membership can change, as ``ycb-train``'s did when ``ycb-val``
+    was taken out of it). Names, not paths, so a mesh folder may move."""
+    names = sorted(s.name for s in resolve_objects(spec))
+    return hashlib.sha256("\n".join(names).encode()).hexdigest()[:16]
+
+
 def earlier_values() -> dict[str, Any]:
     """The settings' fields that runs were once made without, each with the value such a run
     had (:attr:`~hggd_sim.protocol.store.RunConfig.earlier_values`): the gripper model (the
     2F-85 with one box per follower link), CoACD's preprocess mode ("auto", the earlier
-    decomposition default) and the policy's :data:`~hggd_sim.detectors.registry.LATER_POLICY_FIELDS`
-    (compared without them)."""
+    decomposition default), the objects' digest (not known: compared without it) and the
+    policy's :data:`~hggd_sim.detectors.registry.LATER_POLICY_FIELDS` (compared without them)."""
     return {
         "task_settings.gripper": EARLIER_GEOMETRY,
+        "task_settings.objects_digest": UNRECORDED,
         "task_settings.scene.decomposition.preprocess_mode": EARLIER_DEFAULTS.preprocess_mode,
         **{f"policy_settings.{name}": UNRECORDED for name in LATER_POLICY_FIELDS},
     }

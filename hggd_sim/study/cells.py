@@ -42,11 +42,12 @@ from hggd_sim.workers import exit_with_parent
 
 @dataclass(frozen=True)
 class Cell:
-    """One (task, policy) cell of an experiment and its run directory."""
+    """One (task, policy) cell of an experiment, its run directory and its episode count."""
 
     task: TaskSpec
     policy: PolicySpec
     out: Path
+    episodes: int = 30
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ def experiment_cells(spec: ExperimentSpec, out: Path) -> list[Cell]:
         tasks = [t.with_objects(spec.objects) for t in tasks]
     policies = [load_policy(p) for p in spec.policies]
     cells = [
-        Cell(t, p, Path(out) / f"{t.name}-{p.name}")
+        Cell(t, p, Path(out) / f"{t.name}-{p.name}", spec.episodes_for(t_entry))
         for t_entry, t in zip(spec.tasks, tasks)
         for p_entry, p in zip(spec.policies, policies)
         if spec.runs(t_entry, p_entry)
@@ -105,14 +106,14 @@ def run_experiment(
             raise existing_run_error(cell.out, run_config(cell.task, cell.policy, spec.seed, threads))
     if ray_address is None:
         return [
-            CellResult(cell, run_cell(cell, spec.episodes, spec.seed, workers or 1, True, progress))
+            CellResult(cell, run_cell(cell, cell.episodes, spec.seed, workers or 1, True, progress))
             for cell in cells
         ]
     from hggd_sim.study.ray_backend import ray_connection, run_cell_ray
 
     with ray_connection(ray_address):
         return [
-            CellResult(cell, run_cell_ray(cell, spec.episodes, spec.seed, workers, True, progress))
+            CellResult(cell, run_cell_ray(cell, cell.episodes, spec.seed, workers, True, progress))
             for cell in cells
         ]
 

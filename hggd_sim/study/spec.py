@@ -10,6 +10,9 @@ An experiment file::
     episodes = 30                       # episodes per cell
     seed = 0                            # run seed of every cell (0 is a seed like any other)
 
+    [task_episodes]                     # optional: another episode count for some tasks
+    packed = 150
+
     [only]                              # optional: a task that runs only some policies
     "tasks/pile-noisy.toml" = ["hggd", "policies/ablation/hggd-no-fusion.toml"]
 
@@ -41,6 +44,8 @@ class ExperimentSpec:
         source: the file it was loaded from ("" when built in code).
         only: task entry -> the policy entries run on it; a task not named runs every
             policy. Keys and values are spelled as in ``tasks`` and ``policies``.
+        task_episodes: task entry -> episodes per cell of that task, instead of
+            ``episodes`` (a task whose rates vary less needs fewer for the same interval).
     """
 
     name: str = ""
@@ -52,6 +57,7 @@ class ExperimentSpec:
     seed: int = 0
     source: str = ""
     only: dict = field(default_factory=dict)
+    task_episodes: dict = field(default_factory=dict)
 
     def validate(self) -> None:
         for name in ("tasks", "policies"):
@@ -77,6 +83,17 @@ class ExperimentSpec:
             if unknown:
                 raise ConfigError(self.source, where, f"'{unknown[0]}' is not one of the policies")
 
+        for task, n in self.task_episodes.items():
+            where = f"task_episodes.{task}"
+            if task not in self.tasks:
+                raise ConfigError(self.source, where, f"'{task}' is not one of the tasks")
+            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+                raise ConfigError(self.source, where, f"must be an int of at least 1, got {n!r}")
+
+    def episodes_for(self, task: str) -> int:
+        """Episodes per cell of the task entry ``task``."""
+        return self.task_episodes.get(task, self.episodes)
+
     def runs(self, task: str, policy: str) -> bool:
         """Whether the cell (task entry, policy entry) is part of the experiment."""
         return task not in self.only or policy in self.only[task]
@@ -88,7 +105,8 @@ class ExperimentSpec:
         objects: str | None = None,
         episodes: int | None = None,
     ) -> ExperimentSpec:
-        """The same experiment with command-line overrides applied (None keeps a field), validated."""
+        """The same experiment with command-line overrides applied (None keeps a field), validated.
+        ``episodes`` applies to every task, ``task_episodes`` included."""
         changes = {
             k: v
             for k, v in {
@@ -104,7 +122,12 @@ class ExperimentSpec:
         only = {
             t: tuple(p for p in ps if p in spec.policies) for t, ps in self.only.items() if t in spec.tasks
         }
-        spec = replace(spec, only={t: ps for t, ps in only.items() if ps})
+        task_episodes = {} if episodes is not None else self.task_episodes
+        spec = replace(
+            spec,
+            only={t: ps for t, ps in only.items() if ps},
+            task_episodes={t: n for t, n in task_episodes.items() if t in spec.tasks},
+        )
         spec.validate()
         return spec
 
