@@ -118,10 +118,10 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from hggd_sim.grasp.mesh_antipodal import AntipodalConfig
-    from hggd_sim.labels.dataset import TEST_OBJECTS, DatasetSpec, generate_dataset
+    from hggd_sim.labels.dataset import SPLIT_OBJECTS, DatasetSpec, generate_dataset
     from hggd_sim.labels.scene_labels import SceneLabelConfig
 
-    objects = args.objects or (TEST_OBJECTS if args.split == "test" else "ycb-train,procedural")
+    objects = args.objects or SPLIT_OBJECTS.get(args.split, "ycb-train,procedural")
     sampling = replace(
         AntipodalConfig(), n_surface_points=args.label_points, n_approach=args.label_approaches
     )
@@ -157,11 +157,24 @@ def cmd_eval_offline(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from hggd_sim.detectors.hggd.curves import CURVE_FILE
     from hggd_sim.detectors.hggd.train_config import load_train_run, run_training
 
     run = load_train_run(args.config, args.overrides)
     final = run_training(run, Path(args.out) if args.out else None, resume=args.resume)
-    print(f"trained weights in {final}; losses in {final.parent / 'losses.csv'}")
+    curve = final.parent / CURVE_FILE
+    also = f"; validations in {curve} (hggd-sim train-curve {final.parent})" if curve.exists() else ""
+    print(f"trained weights in {final}; losses in {final.parent / 'losses.csv'}{also}")
+    return 0
+
+
+def cmd_train_curve(args: argparse.Namespace) -> int:
+    from hggd_sim.detectors.hggd.curves import format_markdown, format_table, plot_curves, read_curve
+
+    runs = [read_curve(Path(r)) for r in args.runs]
+    print(format_markdown(runs) if args.markdown else format_table(runs))
+    if args.plot:
+        print(f"plot in {plot_curves(runs, Path(args.plot))}")
     return 0
 
 
@@ -349,13 +362,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = command("dataset", cmd_dataset)
-    p.add_argument("--objects", help="object sets (default: ycb-train,procedural; ycb-test for --split test)")
+    p.add_argument(
+        "--objects",
+        help="object sets (default: ycb-train,procedural; ycb-val for --split val; ycb-test for test)",
+    )
     p.add_argument("--scenes", type=fmt.positive_int, default=10, help="scenes to generate")
     p.add_argument("--views", type=fmt.positive_int, default=4, help="camera views per scene")
     p.add_argument("--out", required=True, help="dataset folder: dataset.json and scenes/<id>/")
     p.add_argument("--workers", type=fmt.positive_int, default=1, help="scene-building processes")
     p.add_argument("--seed", type=fmt.non_negative_int, default=0, help="dataset seed")
-    p.add_argument("--split", choices=["train", "test"], default="train", help="train (with val) or test")
+    p.add_argument(
+        "--split",
+        choices=["train", "val", "test"],
+        default="train",
+        help="train (training objects; every tenth scene marked val), val (ycb-val, the novel objects "
+        "for choosing a model) or test (ycb-test, the novel objects of the benchmark)",
+    )
     p.add_argument(
         "--label-points",
         type=fmt.positive_int,
@@ -372,7 +394,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("eval-offline", cmd_eval_offline)
     p.add_argument("--data", required=True, help="dataset folder (hggd-sim dataset --out)")
-    p.add_argument("--split", default="test", help="train, val or test")
+    p.add_argument(
+        "--split",
+        default="test",
+        help="the scenes marked train, val or test (a dataset of --split val or test marks all of its)",
+    )
     p.add_argument("--policy", default=DEMO_POLICY, help=policy_help)
     p.add_argument("--seed", type=fmt.non_negative_int, default=0, help="seed of the detector's rng")
     p.add_argument("--json", action="store_true", help="print a JSON object with cr, cfr, as")
@@ -392,6 +418,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", help="run folder: last.pt, model.pt, losses.csv, train.json (default: the file's out)"
     )
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+
+    p = command("train-curve", cmd_train_curve)
+    p.add_argument("runs", nargs="+", metavar="RUN", help="run folders of hggd-sim train (RUN/curve.csv)")
+    p.add_argument("--plot", metavar="PNG", help="also draw validation loss, CR, CFR and AS against the step")
+    p.add_argument("--markdown", action="store_true", help="print one markdown table (for a model card)")
     return parser
 
 

@@ -46,6 +46,7 @@ COMMANDS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
             ("dataset", "generate a labelled grasp dataset (scenes, views, grasp labels)"),
             ("eval-offline", "score a policy's grasps against a dataset's labels (CR, CFR, AS)"),
             ("train", "train HGGD from a training file (train/*.toml)"),
+            ("train-curve", "print or plot the validation curves of training runs"),
         ),
     ),
 )

@@ -123,7 +123,7 @@ def from_table(cls: type[T], table: dict[str, Any], source: str, prefix: str = "
     except TypeError as exc:
         raise ConfigError(source, prefix.rstrip("."), str(exc)) from exc
     validate = getattr(obj, "validate", None)
-    if validate is not None:
+    if callable(validate):  # not a field named ``validate``
         try:
             validate()
         except ConfigError as exc:

@@ -15,6 +15,7 @@ from hggd_sim.detectors.hggd.model_config import ModelConfig
 from hggd_sim.detectors.hggd.train_config import (
     TRAIN_DIR,
     TrainConfig,
+    ValidateConfig,
     load_train_run,
     parse_override,
     run_training,
@@ -54,6 +55,7 @@ def _matches_card(config: TrainConfig, card: dict) -> None:
 def test_every_training_file_loads():
     names = sorted(p.stem for p in TRAIN_DIR.glob("*.toml"))
     assert set(STAGES) | set(ABLATIONS) <= set(names)
+    assert ValidateConfig().every == 0  # a file without [validate] trains as it did, unvalidated
     for name in names:
         run = load_train_run(name)
         assert run.source == str(TRAIN_DIR / f"{name}.toml")
@@ -143,6 +145,15 @@ def test_overrides_apply_in_order_and_are_recorded():
         ('train.ghm_from="a.pt"', "train.ghm_from/init_from", "not both"),
         ("train.lr", "", "KEY=VALUE"),
         ("train..lr=1", "train..lr", "dotted field name"),
+        ("train.max_train_views=-1", "train.max_train_views", "must be >= 0"),
+        ("validate.every=5", "validate.data", "at least one dataset folder"),
+        ("validate.evry=5", "validate.evry", "unknown field"),
+        ("validate.every=-1", "validate.every", "must be >= 0"),
+        ("validate.max_views=-2", "validate.max_views", "must be >= 0"),
+        ("validate.patience=-1", "validate.patience", "must be >= 0"),
+        ("validate.select=best", "validate.select", "not one of loss, cr, cfr, as, mean"),
+        ("validate.split=dev", "validate.split", "not one of train, val, test"),
+        ("validate.data=data/val", "validate.data", "must be an array"),
     ],
 )
 def test_a_bad_override_is_refused_by_name(override, field, problem):
@@ -163,6 +174,9 @@ def test_a_bad_override_is_refused_by_name(override, field, problem):
         ('out = "runs/x"', "data", "at least one dataset folder"),
         ('data = ["d"]\n[train]\nepochs = 0', "train.epochs", "at least 1"),
         ('data = ["d"]\n[train]\nmax_steps = -5', "train.max_steps", "must be >= 0"),
+        ('data = ["d"]\n[validate]\nevery = 100', "validate.data", "at least one dataset folder"),
+        ('data = ["d"]\n[validate]\ndata = ["v"]\nselect = "CR"', "validate.select", "not one of"),
+        ('data = ["d"]\nvalidate = 3', "validate", "must be a table"),
         (
             'data = ["d"]\n[train]\ninit_from = "a.pt"\nghm_from = "b.pt"',
             "train.ghm_from/init_from",
@@ -188,10 +202,13 @@ def test_relative_paths_are_the_project_s_not_the_working_directory_s(tmp_path, 
     path = tmp_path / "rel.toml"
     path.write_text(
         'data = ["data/train"]\nout = "runs/r"\n[train]\nghm_from = "assets/checkpoints/hggd-v1.pt"\n'
+        '[validate]\ndata = ["data/val"]\nevery = 50\n'
     )
     monkeypatch.chdir(tmp_path)
     spec = load_train_run(path).spec
     assert spec.data == (str(DATA_ROOT / "data" / "train"),) and spec.out == str(DATA_ROOT / "runs" / "r")
+    assert spec.validate.data == (str(DATA_ROOT / "data" / "val"),)
+    assert (spec.validate.split, spec.validate.select, spec.validate.patience) == ("val", "mean", 0)
     assert spec.train.ghm_from == str(CHECKPOINTS_DIR / "hggd-v1.pt")
 
 
@@ -209,12 +226,17 @@ def test_missing_inputs_are_named_before_training(tmp_path):
     with pytest.raises(ConfigError) as err:
         run_training(load_train_run(path, [f'data=["{data}", "{tmp_path / "nothing"}"]']), tmp_path / "run")
     assert err.value.field == "data[1]"
+    no_val = [f'validate.data=["{tmp_path / "nothing"}"]', "validate.every=10", 'train.init_from=""']
+    with pytest.raises(ConfigError) as err:
+        run_training(load_train_run(path, no_val), tmp_path / "run")
+    assert err.value.field == "validate.data[0]" and "is not a folder" in err.value.problem
     assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.slow
 def test_two_stages_through_the_command_line(data_dir, tmp_path, capsys):  # noqa: F811
     from hggd_sim.cli import main
+    from hggd_sim.detectors.hggd.curves import CURVE_FILE, read_rows
     from hggd_sim.detectors.hggd.model import load_checkpoint
 
     first, second = tmp_path / "stage-1.toml", tmp_path / "stage-2.toml"
@@ -225,10 +247,16 @@ def test_two_stages_through_the_command_line(data_dir, tmp_path, capsys):  # noq
         f'init_from = "{tmp_path / "one" / "model.pt"}"\n{common}'
     )
     assert main(["train", str(first), "--set", "train.max_steps=1"]) == 0
-    assert main(["train", str(second), "--out", str(tmp_path / "two"), "--set", "train.lr=1e-9"]) == 0
+    validate = [f"validate.data=['{data_dir}']", "validate.split=train", "validate.every=1"]
+    two = ["train.lr=1e-9", *validate]
+    capsys.readouterr()
+    assert main(["train", str(second), "--out", str(tmp_path / "two"), *(f"--set={o}" for o in two)]) == 0
+    assert f"hggd-sim train-curve {tmp_path / 'two'}" in capsys.readouterr().out
+    assert [r.step for r in read_rows(tmp_path / "two" / CURVE_FILE)] == [1]
+    assert not (tmp_path / "one" / CURVE_FILE).exists()
     for stage, out, overrides, steps in [
         (first, tmp_path / "one", ["train.max_steps=1"], 1),
-        (second, tmp_path / "two", ["train.lr=1e-9"], 1),
+        (second, tmp_path / "two", two, 1),
     ]:
         card = _card(out / "train.json")
         assert card["recipe"]["source"] == str(stage) and card["recipe"]["overrides"] == overrides

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree  # noqa: E402
 
 from hggd_sim.detectors.base import validate_grasps  # noqa: E402
 from hggd_sim.detectors.hggd import train as tr  # noqa: E402
-from hggd_sim.detectors.hggd.data import ViewDataset, load_view, split_views  # noqa: E402
+from hggd_sim.detectors.hggd.data import ViewDataset, load_view, nested_subset, split_views  # noqa: E402
 from hggd_sim.detectors.hggd.model import HGGD, load_checkpoint, predict, save_checkpoint  # noqa: E402
 from hggd_sim.detectors.hggd.model_config import InferenceConfig, ModelConfig  # noqa: E402
 from hggd_sim.errors import ConfigError, HggdSimError  # noqa: E402
@@ -158,6 +158,31 @@ def test_train_killed_and_resumed_continues_the_same_run(data_dir, tmp_path):
     card = json.loads((out / "train.json").read_text())
     assert card["steps"] == 4 and card["train_views"] == 1
     assert card["data"] == [str(data_dir.resolve())]
+
+
+def test_train_view_subsets_are_seeded_and_nested():
+    small, large = nested_subset(5000, 2000, seed=7), nested_subset(5000, 5000 - 1, seed=7)
+    assert len(small) == 2000 and len(np.unique(small)) == 2000 and np.all(np.diff(small) > 0)
+    assert set(small) <= set(large) and set(nested_subset(5000, 500, seed=7)) <= set(small)
+    np.testing.assert_array_equal(small, nested_subset(5000, 2000, seed=7))
+    assert not np.array_equal(small, nested_subset(5000, 2000, seed=8))
+    assert small.min() >= 0 and small.max() < 5000 and small.max() > 4500  # drawn from all of them
+    np.testing.assert_array_equal(nested_subset(4, 4, seed=0), [0, 1, 2, 3])
+    with pytest.raises(HggdSimError):
+        nested_subset(4, 5, seed=0)
+
+
+def test_training_on_a_subset_of_the_train_views(data_dir, tmp_path):
+    config = tr.TrainConfig(batch_size=1, k_center_train=2, gt_centres=2, max_steps=1, max_train_views=2)
+    three = [data_dir] * 3
+    tr.train(three, tmp_path / "run", config, MC, progress=False)
+    card = json.loads((tmp_path / "run" / "train.json").read_text())
+    assert (card["train_views"], card["train_views_available"], card["train"]["max_train_views"]) == (2, 3, 2)
+    assert card["stopped"] == "max_steps"
+    subset = ViewDataset(three, "train", MC).subset(nested_subset(3, 2, seed=0))
+    assert len(subset) == 2 and subset.folders == [data_dir] * 3
+    with pytest.raises(HggdSimError, match="max_train_views 4: .* hold 3 train views"):
+        tr.train(three, tmp_path / "bad", replace(config, max_train_views=4), MC, progress=False)
 
 
 def test_training_on_a_frozen_ghm_changes_only_nmg(data_dir, tmp_path):

@@ -15,6 +15,7 @@ from hggd_sim.labels import dataset as ds
 from hggd_sim.labels.scene_labels import SceneLabelConfig
 from hggd_sim.labels.view_labels import read_view_labels
 from hggd_sim.labels.views import ViewSampler
+from hggd_sim.objects import ycb
 from hggd_sim.objects.decompose import DecompositionParams
 from hggd_sim.scene.io import read_camera
 
@@ -23,12 +24,52 @@ FAST = SceneLabelConfig(sampling=AntipodalConfig(n_surface_points=60, n_approach
 
 def test_train_split_refuses_test_objects():
     for objects in ("ycb-test", "ycb", "procedural,ycb-test"):
-        with pytest.raises(ConfigError, match="ycb-test"):
+        with pytest.raises(ConfigError, match="field 'objects'.*ycb-test objects.*use ycb-train"):
             ds.DatasetSpec(objects=objects).validate()
     with pytest.raises(ConfigError, match="test split uses only"):
         ds.DatasetSpec(objects="ycb-train", split="test").validate()
     ds.DatasetSpec(objects="ycb-train,procedural").validate()
     ds.DatasetSpec(objects="ycb-test", split="test").validate()
+
+
+def test_train_split_refuses_val_objects_and_val_split_takes_only_them():
+    for objects in ("ycb-val", "ycb", "ycb-train,ycb-val"):
+        with pytest.raises(ConfigError, match="field 'objects'.*6 ycb-val objects.*use ycb-train"):
+            ds.DatasetSpec(objects=objects).validate()
+    for objects in ("ycb-train", "ycb", "procedural", "ycb-test", "ycb-val,procedural"):
+        with pytest.raises(ConfigError, match="field 'objects'.*a val split uses only 'ycb-val'"):
+            ds.DatasetSpec(objects=objects, split="val").validate()
+    with pytest.raises(ConfigError, match="field 'split'.*train, val, test"):
+        ds.DatasetSpec(split="dev").validate()
+    spec = ds.DatasetSpec(objects="ycb-val", split="val")
+    spec.validate()
+    assert {ds.scene_split(spec, k) for k in range(30)} == {"val"}
+
+
+def test_dataset_cli_split_val_takes_the_val_objects(tmp_path, monkeypatch, capsys):
+    from hggd_sim.cli import main
+
+    seen = []
+
+    def fake(spec, out, workers, progress):
+        spec.validate()
+        seen.append(spec)
+        return ds.DatasetReport(0, 0, 0.0, 0)
+
+    monkeypatch.setattr(ds, "generate_dataset", fake)
+    assert main(["dataset", "--out", str(tmp_path / "d"), "--split", "val"]) == 0
+    assert (seen[0].split, seen[0].objects) == ("val", "ycb-val")
+    assert main(["dataset", "--out", str(tmp_path / "d"), "--split", "val", "--objects", "ycb-train"]) == 2
+    assert "field 'objects': a val split uses only 'ycb-val'" in capsys.readouterr().err
+
+
+def test_a_dataset_whose_set_changed_members_does_not_resume(tmp_path):
+    spec = ds.DatasetSpec(objects="ycb-train,procedural")
+    card = {"spec": json.loads(json.dumps(spec.to_json())), "objects": ["044_flat_screwdriver"]}
+    (tmp_path / "dataset.json").write_text(json.dumps(card))
+    with pytest.raises(ConfigError, match="dataset.json.*'objects'.*held 1 objects .* holds 70 now"):
+        ds.generate_dataset(spec, tmp_path, progress=False)
+    assert not (tmp_path / "scenes").exists()
 
 
 def test_dataset_cli_sets_the_label_density(tmp_path, monkeypatch):
@@ -207,3 +248,20 @@ def test_a_scene_is_rebuilt_with_the_hulls_it_was_labelled_on(tmp_path, monkeypa
     (scene_dir / "scene.json").write_text(json.dumps(bad))
     with pytest.raises(ConfigError, match="scene.json.*decomposition.preprocess_mode"):
         evaluate.restore_scene(scene_dir)
+
+
+def test_a_val_dataset_marks_every_scene_val_and_eval_offline_takes_it(tmp_path, capsys):
+    from hggd_sim.cli import main
+
+    out = tmp_path / "val"
+    spec = ds.DatasetSpec(objects="ycb-val", scenes=2, views=1, seed=5, split="val", labels=FAST)
+    ds.generate_dataset(spec, out, progress=False)
+    card = json.loads((out / "dataset.json").read_text())
+    assert set(card["splits"]) == {"val"} and card["objects"] == ycb.val_names()
+    assert [d.name for d in ds.scene_dirs(out, "val")] == ["00000", "00001"]
+    for d in ds.scene_dirs(out):
+        meta = json.loads((d / "scene.json").read_text())
+        assert meta["split"] == "val" and {o["name"] for o in meta["objects"]} <= set(card["objects"])
+    assert main(["eval-offline", "--data", str(out), "--split", "val", "--policy", "random", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["split"] == "val" and result["views"] == 2

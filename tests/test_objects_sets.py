@@ -22,15 +22,34 @@ def test_ycb_exclusions_name_real_scans_with_reasons():
     assert not set(ycb.graspable_names()) & set(ycb.EXCLUDED)
 
 
-def test_ycb_split_is_disjoint_about_three_to_one_and_sorted():
-    train = [s.name for s in resolve_objects("ycb-train")]
-    test = [s.name for s in resolve_objects("ycb-test")]
-    assert train == sorted(train) and test == sorted(test)
-    assert not set(train) & set(test)
-    assert sorted(train + test) == ycb.graspable_names()
-    assert 2.5 <= len(train) / len(test) <= 3.5
-    # The split depends on the names alone: the same on every call.
-    assert test == ycb.test_names()
+def test_ycb_splits_are_disjoint_sorted_and_cover_the_graspable_subset():
+    splits = {name: [s.name for s in resolve_objects(f"ycb-{name}")] for name in ("train", "val", "test")}
+    train, val, test = splits["train"], splits["val"], splits["test"]
+    assert all(names == sorted(names) for names in splits.values())
+    assert not set(train) & set(val) and not set(train) & set(test) and not set(val) & set(test)
+    assert sorted(train + val + test) == ycb.graspable_names() == [s.name for s in resolve_objects("ycb")]
+    assert (len(train), len(val), len(test)) == (30, 6, 12)
+    # The test split depends on the names alone: the same on every call.
+    assert test == ycb.test_names() and len(test) == round(ycb.TEST_FRACTION * len(ycb.graspable_names()))
+    assert {s.set_name for s in resolve_objects("ycb-val")} == {"ycb-val"}
+
+
+def test_ycb_val_is_the_hand_chosen_objects_with_their_extents():
+    names = [
+        "044_flat_screwdriver",
+        "058_golf_ball",
+        "061_foam_brick",
+        "065-f_cups",
+        "072-b_toy_airplane",
+        "073-e_lego_duplo",
+    ]
+    assert ycb.val_names() == names == [s.name for s in resolve_objects("ycb-val")]
+    for source in resolve_objects("ycb-val"):
+        reason = ycb.VAL_OBJECTS[source.name]
+        extents = np.sort(trimesh.load(source.path).bounding_box_oriented.primitive.extents) * 1000
+        stated = [float(x) for x in reason.split(" mm")[0].replace(" ball", "").split(" x ")]
+        # A ball states one diameter; a box its three sides.
+        np.testing.assert_allclose(stated if len(stated) == 3 else stated * 3, extents, atol=1.0)
 
 
 @pytest.mark.parametrize("name", ["025_mug", "011_banana", "077_rubiks_cube"])

@@ -94,9 +94,7 @@ def _deterministic(out):
 
 
 def test_two_workers_equal_one_worker(tmp_path, tiny_experiment):
-    spec = load_experiment(
-        tiny_experiment('tasks = ["TASK"]\npolicies = ["ORACLE"]\nepisodes = 2\nseed = 5')
-    )
+    spec = load_experiment(tiny_experiment('tasks = ["TASK"]\npolicies = ["ORACLE"]\nepisodes = 2\nseed = 5'))
     one = run_experiment(spec, tmp_path / "w1", workers=1, progress=False)
     two = run_experiment(spec, tmp_path / "w2", workers=2, progress=False)
     a1, e1 = _deterministic(tmp_path / "w1" / "tiny-oracle-fast")

@@ -159,12 +159,21 @@ def make_detector(policy: PolicySpec, gripper: GripperModel | None = None) -> Po
     """A new detector instance for ``policy``, followed by the policy's pipeline checking the
     grasps for ``gripper`` (the task's, :attr:`hggd_sim.task.TaskSpec.gripper_model`; None:
     the default task gripper, :data:`~hggd_sim.grasp.grippers.DEFAULT_GRIPPER`)."""
-    gripper = gripper if gripper is not None else gripper_by_name(DEFAULT_GRIPPER)
     cls = detector_class(policy.detector, policy.source or policy.name)
     if getattr(cls, "Settings", None) is None:
         detector = cls()
     else:
         detector = cls(policy.settings if policy.settings is not None else cls.Settings())
+    return with_pipeline(policy, detector, gripper)
+
+
+def with_pipeline(
+    policy: PolicySpec, detector: Any, gripper: GripperModel | None = None
+) -> PostProcessedDetector:
+    """``detector``, an instance of ``policy``'s detector built by the caller (e.g. HGGD on
+    weights in memory, :meth:`~hggd_sim.detectors.hggd.detector.HggdDetector.from_model`),
+    followed by the policy's pipeline for ``gripper`` as :func:`make_detector` does."""
+    gripper = gripper if gripper is not None else gripper_by_name(DEFAULT_GRIPPER)
     bind_gripper_if_used(detector, gripper)
     return PostProcessedDetector(detector, policy.pipeline, gripper)
 

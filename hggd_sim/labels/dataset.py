@@ -13,9 +13,10 @@ Layout of ``DIR`` (DESIGN.md, "Files on disk")::
 Scene ``k`` (id ``f"{k:05d}"``) uses the ``pile`` task for even k and ``packed`` for odd
 k, with the dataset's objects and seed ``SeedSequence([seed, k])``; its views come from
 ``SeedSequence([seed, k, 1])``. Splits: with ``split="train"`` every ``val_every``-th scene
-(k % val_every == val_every - 1) is ``val``, the rest ``train``; ``split="test"`` uses only
-``ycb-test`` objects and marks every scene ``test``. A train split refuses any object of
-``ycb-test`` (also through ``ycb``, which holds them).
+(k % val_every == val_every - 1) is ``val``, the rest ``train``; ``split="val"`` uses only
+``ycb-val`` objects (novel to training) and marks every scene ``val``; ``split="test"`` uses
+only ``ycb-test`` objects and marks every scene ``test``. A train split refuses any object of
+``ycb-val`` or ``ycb-test`` (also through ``ycb``, which holds them).
 
 Each ``scene.json`` records the CoACD settings of its hulls (``decomposition``), and a
 scene is rebuilt with them (:func:`recorded_decomposition`); a scene written before that
@@ -50,7 +51,9 @@ from hggd_sim.labels.views import ViewSampler, set_camera_pose
 from hggd_sim.objects.decompose import EARLIER_DEFAULTS, DecompositionParams
 from hggd_sim.workers import exit_with_parent
 
-TEST_OBJECTS = "ycb-test"
+#: The only object set of each split that is not ``train``.
+SPLIT_OBJECTS = {"val": "ycb-val", "test": "ycb-test"}
+SPLITS = ("train", *SPLIT_OBJECTS)
 LAYOUTS = ("pile", "packed")
 DONE = "done.json"
 #: The hulls of scenes whose ``scene.json`` does not record them: the earlier defaults,
@@ -63,11 +66,13 @@ class DatasetSpec:
     """What to generate.
 
     Attributes:
-        objects: object-set spec (``ycb-train,procedural``; forced to ``ycb-test`` for test).
+        objects: object-set spec (``ycb-train,procedural``; only ``ycb-val`` for val,
+            only ``ycb-test`` for test).
         scenes: number of scenes.
         views: camera views per scene.
         seed: the dataset seed.
-        split: ``train`` (train + val scenes) or ``test`` (ycb-test objects only).
+        split: ``train`` (train + val scenes), ``val`` (ycb-val objects only) or ``test``
+            (ycb-test objects only).
         val_every: every n-th scene of a train split is a val scene.
         views_sampler: the random viewpoint ranges.
         labels: scene-label settings; view: per-view visibility settings.
@@ -77,14 +82,14 @@ class DatasetSpec:
     scenes: int = 10
     views: int = 4
     seed: int = 0
-    split: Literal["train", "test"] = "train"
+    split: Literal["train", "val", "test"] = "train"
     val_every: int = 10
     views_sampler: ViewSampler = field(default_factory=ViewSampler)
     labels: SceneLabelConfig = field(default_factory=SceneLabelConfig)
     view: ViewLabelConfig = field(default_factory=ViewLabelConfig)
 
     def validate(self) -> None:
-        """Raise ConfigError naming the bad field (also the train/test object separation)."""
+        """Raise ConfigError naming the bad field (also the separation of the splits' objects)."""
         from hggd_sim.objects.sets import resolve_objects
 
         if self.scenes < 1 or self.views < 1:
@@ -95,22 +100,25 @@ class DatasetSpec:
                 raise ConfigError("", f"labels.sampling.{name}", f"must be at least 1, got {value}")
         if self.val_every < 2:
             raise ConfigError("", "val_every", f"must be at least 2, got {self.val_every}")
-        if self.split not in ("train", "test"):
-            raise ConfigError("", "split", f"must be 'train' or 'test', got '{self.split}'")
-        if self.split == "test":
-            if self.objects != TEST_OBJECTS:
+        if self.split not in SPLITS:
+            raise ConfigError("", "split", f"must be one of {', '.join(SPLITS)}, got '{self.split}'")
+        if self.split in SPLIT_OBJECTS:
+            only = SPLIT_OBJECTS[self.split]
+            if self.objects != only:
                 raise ConfigError(
-                    "", "objects", f"a test split uses only '{TEST_OBJECTS}', got '{self.objects}'"
+                    "", "objects", f"a {self.split} split uses only '{only}', got '{self.objects}'"
                 )
             return
-        test_names = {s.name for s in resolve_objects(TEST_OBJECTS)}
-        leaked = sorted({s.name for s in resolve_objects(self.objects)} & test_names)
-        if leaked:
+        names = {s.name for s in resolve_objects(self.objects)}
+        leaks = {held: names & {s.name for s in resolve_objects(held)} for held in SPLIT_OBJECTS.values()}
+        held = " and ".join(
+            f"{len(v)} {k} objects ({', '.join(sorted(v)[:3])}, ...)" for k, v in leaks.items() if v
+        )
+        if held:
             raise ConfigError(
                 "",
                 "objects",
-                f"'{self.objects}' holds {len(leaked)} {TEST_OBJECTS} objects ({', '.join(leaked[:3])}, ...);"
-                " a train split must not: use ycb-train (and e.g. procedural)",
+                f"'{self.objects}' holds {held}; a train split must not: use ycb-train (and e.g. procedural)",
             )
 
     def to_json(self) -> dict:
@@ -122,8 +130,8 @@ def scene_id(k: int) -> str:
 
 
 def scene_split(spec: DatasetSpec, k: int) -> str:
-    if spec.split == "test":
-        return "test"
+    if spec.split in SPLIT_OBJECTS:
+        return spec.split
     return "val" if k % spec.val_every == spec.val_every - 1 else "train"
 
 
@@ -262,13 +270,16 @@ def generate_dataset(spec: DatasetSpec, out: Path, workers: int = 1, progress: b
 
 def _check_same_spec(card_path: Path, spec: DatasetSpec) -> None:
     """Refuse to resume a dataset whose card holds another spec (more scenes is fine:
-    scene k's seed depends only on the dataset seed and k)."""
+    scene k's seed depends only on the dataset seed and k), or whose object set now holds
+    other objects than the card lists."""
     from hggd_sim.config import differing_fields, lookup_dotted
+    from hggd_sim.objects.sets import resolve_objects
 
     if not card_path.exists():
         return
     try:
-        stored = json.loads(card_path.read_text())["spec"]
+        card = json.loads(card_path.read_text())
+        stored = card["spec"]
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise ConfigError(str(card_path), "spec", f"cannot read the stored spec: {e}") from None
     wanted = json.loads(json.dumps(spec.to_json()))
@@ -279,6 +290,14 @@ def _check_same_spec(card_path: Path, spec: DatasetSpec) -> None:
             diffs[0],
             f"stored {lookup_dotted(stored, diffs[0])!r}, requested {lookup_dotted(wanted, diffs[0])!r}; "
             "a dataset resumes only with the same spec (except --scenes): use another --out folder",
+        )
+    now = sorted(s.name for s in resolve_objects(spec.objects))
+    if "objects" in card and card["objects"] != now:
+        raise ConfigError(
+            str(card_path),
+            "objects",
+            f"'{spec.objects}' held {len(card['objects'])} objects when this dataset was made and "
+            f"holds {len(now)} now; a dataset resumes only with the same objects: use another --out folder",
         )
 
 

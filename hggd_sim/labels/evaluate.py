@@ -109,7 +109,10 @@ def restore_scene(scene_dir: Path):
     scene = build_scene(task.scene, int(meta["scene_seed"]), gripper=task.gripper_model)
     recorded = [o["name"] for o in meta["objects"]]
     if [o.name for o in scene.objects] != recorded:
-        raise HggdSimError(f"{scene_dir}: rebuilt scene has other objects than scene.json ({recorded})")
+        raise HggdSimError(
+            f"{scene_dir}: rebuilt scene has other objects than scene.json ({recorded}); "
+            f"'{meta['objects_spec']}' may hold other objects now than when the scene was made"
+        )
     for i, o in enumerate(meta["objects"]):
         adr = scene.model.joint(f"object_{i:02d}/free").qposadr[0]
         scene.data.qpos[adr : adr + 3] = o["position_m"]
@@ -120,13 +123,32 @@ def restore_scene(scene_dir: Path):
     return scene
 
 
+def view_rng(seed: int, k: int, j: int) -> np.random.Generator:
+    """The detector's rng for view ``j`` of scene ``k``: ``SeedSequence([seed, k, j])``."""
+    return np.random.default_rng(np.random.SeedSequence([seed, k, j]))
+
+
 def scene_views(scene_dir: Path, scene, k: int, seed: int = 0):
     """Each view of a restored scene, in order: (view folder, observation, the detector's rng
-    ``SeedSequence([seed, k, j])``), with the scene's camera moved to the view first."""
+    :func:`view_rng`), with the scene's camera moved to the view first."""
     for j, view_dir in enumerate(sorted(scene_dir.glob("view_*"))):
         obs = read_observation(view_dir)
         set_camera_pose(scene.model, scene.data, obs.T_world_camera)
-        yield view_dir, obs, np.random.default_rng(np.random.SeedSequence([seed, k, j]))
+        yield view_dir, obs, view_rng(seed, k, j)
+
+
+def judge_view(
+    detector,
+    view_dir: Path,
+    obs: Observation,
+    geometry: SceneGeometry,
+    rng: np.random.Generator,
+    gripper: GripperModel = EVAL_GRIPPER,
+) -> PredictionJudgement:
+    """The detector's grasps on one stored view, judged against the view's labels and the
+    scene's true geometry for ``gripper``."""
+    labels = read_view_labels(view_dir / "labels.npz").decode(obs.K, obs.T_world_camera, obs.depth_m)
+    return judge(labels, detector.detect(obs, rng), geometry, gripper=gripper)
 
 
 def evaluate_offline(
@@ -157,9 +179,7 @@ def evaluate_offline(
         if detector.privileged:
             detector.bind_scene(scene)
         for view_dir, obs, rng in scene_views(scene_dir, scene, k, seed):
-            labels = read_view_labels(view_dir / "labels.npz").decode(obs.K, obs.T_world_camera, obs.depth_m)
-            predictions = detector.detect(obs, rng)
-            judgements.append(judge(labels, predictions, geometry, gripper=gripper))
+            judgements.append(judge_view(detector, view_dir, obs, geometry, rng, gripper))
     return OfflineReport(
         pooled(judgements),
         metric_curves(judgements, ks),

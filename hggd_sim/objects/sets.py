@@ -2,7 +2,7 @@
 
 Grammar (comma-separated, concatenated in the order given)::
 
-    ycb | ycb-train | ycb-test
+    ycb | ycb-train | ycb-val | ycb-test
     procedural | procedural:N | procedural:N?seed=S
     procedural-wide | procedural-wide:N | procedural-wide:N?seed=S
     mesh-dir:PATH | mesh-dir:PATH?scale=X
@@ -26,6 +26,7 @@ DEFAULT_SETS = ("ycb", "procedural", "procedural-wide")
 NAMED = (
     "ycb",
     "ycb-train",
+    "ycb-val",
     "ycb-test",
     "procedural",
     "procedural-wide",
@@ -33,6 +34,8 @@ NAMED = (
     "shapenet:PATH",
 )
 PROCEDURAL = {"procedural": "graspable", "procedural-wide": "wide"}
+#: The YCB set names and the split of the graspable subset each gives.
+YCB_SPLITS = {"ycb": "all", "ycb-train": "train", "ycb-val": "val", "ycb-test": "test"}
 #: The words that start a set spec (a comma-separated part that starts otherwise is a path's).
 _SET_WORDS = frozenset(name.partition(":")[0] for name in NAMED)
 
@@ -55,8 +58,8 @@ def _number(spec: str, params: dict[str, str], key: str, kind: type, default):
 def resolve_one(spec: str) -> list[ObjectSource]:
     spec = spec.strip()
     base, params = _split_query(spec)
-    if base in ("ycb", "ycb-train", "ycb-test"):
-        return ycb_sources({"ycb": "all", "ycb-train": "train", "ycb-test": "test"}[base])
+    if base in YCB_SPLITS:
+        return ycb_sources(YCB_SPLITS[base])
     family_name, _, count_text = base.partition(":")
     if family_name in PROCEDURAL:
         if count_text and (not count_text.isdigit() or int(count_text) < 1):

@@ -102,7 +102,7 @@ def diagnose(
     from hggd_sim.config import from_table
     from hggd_sim.detectors.registry import LATER_POLICY_FIELDS, make_detector, policy_from_table
     from hggd_sim.protocol.episode import EpisodeSetup, run_episode
-    from hggd_sim.protocol.run import run_config
+    from hggd_sim.protocol.run import DERIVED_TASK_FIELDS, run_config
     from hggd_sim.scene.generate import ObjectPool
     from hggd_sim.task import TaskSpec
 
@@ -118,7 +118,7 @@ def diagnose(
         raise DiagnosisError(f"{run_dir}: no finished episode has an attempt on {object_name!r}")
     # The task and policy are rebuilt from the settings the run stored, not looked up by name.
     source = str(Path(run_dir) / CONFIG_FILE)
-    task_table = {k: v for k, v in config.task_settings.items() if k != "gripper"}
+    task_table = {k: v for k, v in config.task_settings.items() if k not in DERIVED_TASK_FIELDS}
     # Every stored policy field but those derived from the others: the settings and the
     # pipeline with its cloud, so the replay runs the same stages as the run did.
     derived = ("detector_class", *LATER_POLICY_FIELDS)

@@ -76,6 +76,11 @@ def describe_compute(config: RunConfig) -> str:
     return f"{config.policy}: {how}{threads} torch threads; CPU: {env.get('cpu', 'unknown')}"
 
 
+#: What :func:`run_config` adds to a run's task settings beyond the task's own fields: derived
+#: from the task, and left out where a stored run's task is rebuilt.
+DERIVED_TASK_FIELDS = ("gripper", "objects_digest")
+
+
 def run_config(task: TaskSpec, policy: PolicySpec, seed: int, worker_threads: int | None = None) -> RunConfig:
     """The run's config; its task settings name the task's gripper model by its
     :attr:`~hggd_sim.grasp.gripper.GripperModel.digest` (``gripper``), which is code,

@@ -9,6 +9,7 @@ grid targets (:mod:`.targets`), and the labels both as HGGD tuples and as camera
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -106,3 +107,18 @@ class ViewDataset:
 
     def __getitem__(self, i: int) -> TrainView:
         return load_view(self.views[i], self.config)
+
+    def subset(self, indices: Sequence[int]) -> ViewDataset:
+        """The same folders with only the views at ``indices``, in that order."""
+        out = copy.copy(self)
+        out.views = [self.views[int(i)] for i in indices]
+        return out
+
+
+def nested_subset(n: int, count: int, seed: int) -> np.ndarray:
+    """(count,) sorted indices of ``count`` of ``n`` items: the first ``count`` of the seeded
+    permutation ``default_rng([seed, 3]).permutation(n)``, so for one seed and ``n`` the subset
+    of a smaller count lies inside that of a larger one."""
+    if not 0 <= count <= n:
+        raise HggdSimError(f"a subset of {count} of {n} items")
+    return np.sort(np.random.default_rng([seed, 3]).permutation(n)[:count])

@@ -22,13 +22,16 @@ point plus the predicted depth shift along the approach, width from the grid hea
 the centre's heat.
 
 Both load the shipped checkpoint (``assets/checkpoints/hggd.pt``) unless ``checkpoint``
-names another; the model is loaded once per detector.
+names another; the model is loaded once per detector. :meth:`_CheckpointDetector.from_model`
+builds either on a model in memory instead (validation during training,
+:mod:`~hggd_sim.detectors.hggd.validation`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,6 +41,9 @@ from hggd_sim.errors import ConfigError
 from hggd_sim.grasp.grasps import Grasps
 from hggd_sim.paths import CHECKPOINTS_DIR, DATA_ROOT
 from hggd_sim.render.observation import Observation
+
+if TYPE_CHECKING:
+    from hggd_sim.detectors.hggd.model import HGGD
 
 DEFAULT_CHECKPOINT = CHECKPOINTS_DIR / "hggd.pt"
 
@@ -96,7 +102,11 @@ class _CheckpointDetector:
     privileged = False
     Settings = HggdSettings
 
-    def __init__(self, settings: HggdSettings | None = None) -> None:
+    def __init__(self, settings: HggdSettings | None = None, model: HGGD | None = None) -> None:
+        """The detector of ``settings`` on the weights of ``settings.checkpoint``, or of
+        ``model`` where given (then the checkpoint is not read; see :meth:`from_model`)."""
+        import copy
+
         import torch
 
         from hggd_sim.detectors.hggd.compute import resolve
@@ -108,7 +118,10 @@ class _CheckpointDetector:
         if s.threads:
             torch.set_num_threads(s.threads)
         self.compute = resolve(s.device, s.precision, s.runtime)
-        self.model, _ = load_checkpoint(s.checkpoint_path(), self.compute.device)
+        if model is None:
+            self.model, _ = load_checkpoint(s.checkpoint_path(), self.compute.device)
+        else:  # a copy: the layout change and the compiled runtimes leave the caller's alone
+            self.model = copy.deepcopy(model).to(self.compute.device).eval()
         self.model = self.model.to(memory_format=torch.channels_last)
         self.bf16 = self.compute.precision == "bf16"
         #: What runs GHM and NMG: OpenVINO's compiled models, or (None) the torch modules,
@@ -124,6 +137,13 @@ class _CheckpointDetector:
         self.last_timings: dict[str, float] = {}
         #: (M, 3) the camera-frame scene cloud of the last call, or None (every valid pixel).
         self.last_cloud_camera: np.ndarray | None = None
+
+    @classmethod
+    def from_model(cls, model: HGGD, settings: HggdSettings | None = None) -> _CheckpointDetector:
+        """The detector of ``settings`` (its ``checkpoint`` ignored) on a snapshot of ``model``:
+        the weights as they are now, copied to the settings' device in eval mode, so the
+        caller may go on training ``model``."""
+        return cls(settings, model=model)
 
     def detect(self, obs: Observation, rng: np.random.Generator) -> Grasps:
         """The subclass's ``_detect``, with NumPy's BLAS on one thread (:func:`single_thread_blas`)."""

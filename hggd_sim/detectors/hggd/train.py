@@ -35,7 +35,24 @@ slower). Every run folder holds:
 * ``model.pt``: the final weights only (what the ``hggd`` policy loads);
 * ``losses.csv``: one row per step; ``train-<first step>.rrd``: the same as rerun scalars;
 * ``train.json``: the resolved configs, the data, the training file and overrides they came
-  from (``recipe``), the hardware and the wall time.
+  from (``recipe``), the hardware, the wall time and why the run stopped (``stopped``:
+  ``max_steps``, ``epochs`` or ``patience``).
+
+With ``max_train_views`` the run trains on a seeded subset of the train views
+(:func:`~hggd_sim.detectors.hggd.data.nested_subset`). With a ``[validate]`` table whose
+``every`` is positive (:class:`~hggd_sim.detectors.hggd.train_config.ValidateConfig`), every
+``every`` steps and at the last step the model is validated
+(:mod:`~hggd_sim.detectors.hggd.validation`) before any checkpoint of that step, and the run
+folder also holds
+
+* ``curve.csv``: one row per validation (:mod:`~hggd_sim.detectors.hggd.curves`);
+* ``best.pt``: the weights of the best validation by ``select``, with its ``step``,
+  ``select`` and ``value``, written atomically when a validation sets a new best.
+
+After ``patience`` validations in a row without a new best the run stops early: ``last.pt``
+and ``model.pt`` are written as at the end of any run. ``last.pt`` carries the validation
+bookkeeping and the best weights, so ``--resume`` continues the curve (rows after the
+checkpoint's step are dropped), the best so far and the patience count.
 """
 
 from __future__ import annotations
@@ -53,7 +70,8 @@ import torch
 import torch.nn.functional as F
 
 from hggd_sim.atomic import atomic_write_json
-from hggd_sim.detectors.hggd.data import TrainView, ViewDataset
+from hggd_sim.detectors.hggd import curves
+from hggd_sim.detectors.hggd.data import TrainView, ViewDataset, nested_subset
 from hggd_sim.detectors.hggd.losses import WEIGHTS, focal_loss, heatmap_loss, masked_smooth_l1
 from hggd_sim.detectors.hggd.model import (
     HGGD,
@@ -72,7 +90,8 @@ from hggd_sim.detectors.hggd.regions import (
     scene_cloud,
 )
 from hggd_sim.detectors.hggd.targets import one_hot_targets, region_targets
-from hggd_sim.detectors.hggd.train_config import TrainConfig
+from hggd_sim.detectors.hggd.train_config import TrainConfig, ValidateConfig
+from hggd_sim.detectors.hggd.validation import ValidationResult, ValidationState, Validator
 from hggd_sim.errors import HggdSimError
 
 LOSS_COLUMNS = (
@@ -275,17 +294,20 @@ def train(
     resume: bool = False,
     progress: bool = True,
     recipe: Mapping[str, Any] | None = None,
+    validation: ValidateConfig = ValidateConfig(),
 ) -> Path:
     """Train (or resume) a run in ``out``; returns the path of ``model.pt``.
 
     ``recipe``, the training file and overrides the settings came from
     (:meth:`~hggd_sim.detectors.hggd.train_config.TrainRun.recipe`), is recorded in
-    ``train.json`` as it is given.
+    ``train.json`` as it is given. ``validation`` (its ``data`` absolute or from the working
+    directory) validates during training where its ``every`` is positive.
     """
     import rerun as rr
     from tqdm import tqdm
 
     config.validate()
+    validation.validate()
     out = Path(out)
     last = out / "last.pt"
     if out.exists() and any(out.iterdir()) and not resume and last.exists():
@@ -295,8 +317,15 @@ def train(
     if device == "cuda" and not torch.cuda.is_available():
         raise HggdSimError("device 'cuda': no CUDA device is available (torch.cuda.is_available() is False)")
     out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(config.seed)
     dataset = ViewDataset(data, "train", model_config)
+    available = len(dataset)
+    if config.max_train_views:
+        if config.max_train_views > available:
+            names = ", ".join(map(str, dataset.folders))
+            raise HggdSimError(
+                f"max_train_views {config.max_train_views}: {names} hold {available} train views"
+            )
+        dataset = dataset.subset(nested_subset(available, config.max_train_views, config.seed))
     steps_per_epoch = len(dataset) // config.batch_size
     if steps_per_epoch == 0:
         names = ", ".join(map(str, dataset.folders))
@@ -306,9 +335,11 @@ def train(
     total_steps = steps_per_epoch * config.epochs
     if config.max_steps:
         total_steps = min(total_steps, config.max_steps)
+    validator = Validator(validation, config) if validation.enabled else None
 
     from hggd_sim.detectors.hggd.compute import cpu_info
 
+    torch.manual_seed(config.seed)  # after the validator's set-up, so it changes no weight
     model = HGGD(model_config).to(device)
     if config.ghm_from:
         _freeze_ghm(model, Path(config.ghm_from))
@@ -322,6 +353,7 @@ def train(
         optimiser, lambda s: _lr_factor(s, total_steps, config.warmup_steps)
     )
     step, wall_s = 0, 0.0
+    state, best_weights = ValidationState(), None
     if resume and last.exists():
         loaded, payload = load_checkpoint(last, device)
         if loaded.config != model_config:
@@ -331,10 +363,14 @@ def train(
         scheduler.load_state_dict(payload["scheduler"])
         step, wall_s = int(payload["step"]), float(payload.get("wall_s", 0.0))
         torch.set_rng_state(payload["torch_rng"])
+        if "validation" in payload:
+            state = ValidationState.from_payload(payload["validation"])
+            best_weights = payload.get("best_state_dict")
 
     card = {
         "data": [str(f.resolve()) for f in dataset.folders],
         "train_views": len(dataset),
+        "train_views_available": available,
         "train": asdict(config),
         "model": model_config.to_json(),
         "device": device,
@@ -357,30 +393,73 @@ def train(
     writer = csv.DictWriter(csv_file, fieldnames=LOSS_COLUMNS, extrasaction="ignore")
     if new_csv:
         writer.writeheader()
+    curve_path = out / curves.CURVE_FILE
+    if step == 0:
+        curve_path.unlink(missing_ok=True)
+        (out / "best.pt").unlink(missing_ok=True)
+    else:  # rows and a best.pt written after the checkpoint were lost with the kill
+        curves.keep_rows_through(curve_path, step)
+        if best_weights is not None:
+            _restore_best(out / "best.pt", model_config, best_weights, state, validation.select)
     rr.set_strict_mode(True)
     rec = rr.RecordingStream("hggd-sim-train", recording_id=f"{out.resolve()}")
     rec.save(out / f"train-{step:06d}.rrd")
 
     def checkpoint() -> None:
-        save_checkpoint(
-            last,
-            model,
-            {
-                "optimiser": optimiser.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "step": step,
-                "wall_s": wall_s,
-                "torch_rng": torch.get_rng_state(),
-                "train": asdict(config),
-            },
+        extra = {
+            "optimiser": optimiser.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "step": step,
+            "wall_s": wall_s,
+            "torch_rng": torch.get_rng_state(),
+            "train": asdict(config),
+        }
+        if validator is not None:
+            extra["validation"] = state.to_payload()
+            if best_weights is not None:
+                extra["best_state_dict"] = best_weights
+        save_checkpoint(last, model, extra)
+
+    def validate() -> ValidationResult:
+        nonlocal best_weights
+        result = validator(model)
+        train_loss = state.train_loss()
+        new_best = state.record(step, result.value(validation.select), validation.select, result.seconds)
+        if new_best:
+            best_weights = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            save_checkpoint(out / "best.pt", model, _best_payload(state, validation.select))
+        row = curves.CurveRow(
+            step,
+            train_loss,
+            result.losses,
+            result.cr,
+            result.cfr,
+            result.as_,
+            result.views,
+            result.metrics.n_predictions,
+            result.seconds,
+            new_best,
         )
+        curves.append_row(curve_path, row)
+        rec.set_time("step", sequence=step)
+        for k, v in row.to_row().items():
+            if k not in ("step", "best"):
+                rec.log(f"validation/{k}", rr.Scalars(float(v)))
+        return result
+
+    def patience_spent() -> bool:
+        return validator is not None and 0 < validation.patience <= state.since_best
 
     bar = tqdm(total=total_steps, initial=step, desc="train", unit="step", disable=not progress)
     model.train()
     if config.ghm_from:
         model.ghm.eval()  # frozen: batch norm keeps the source's running statistics
+    stopped = "max_steps" if total_steps < steps_per_epoch * config.epochs else "epochs"
     try:
         while step < total_steps:
+            if patience_spent():
+                stopped = "patience"
+                break
             epoch, in_epoch = divmod(step, steps_per_epoch)
             order = np.random.default_rng([config.seed, epoch]).permutation(len(dataset))
             idx = order[in_epoch * config.batch_size : (in_epoch + 1) * config.batch_size]
@@ -415,9 +494,12 @@ def train(
             rec.set_time("step", sequence=step)
             for k, v in result.losses.items():
                 rec.log(f"loss/{k}", rr.Scalars(v))
+            state.add_step(result.losses["total"])
             step += 1
             bar.update(1)
             bar.set_postfix(loss=f"{result.losses['total']:.3f}", heat=f"{result.losses['heatmap']:.3f}")
+            if validator is not None and (step % validation.every == 0 or step == total_steps):
+                bar.set_postfix(validation=f"{validation.select} {validate().value(validation.select):.3f}")
             if step % config.checkpoint_every == 0:
                 checkpoint()
     finally:
@@ -430,8 +512,36 @@ def train(
     final = save_checkpoint(out / "model.pt", model, {"step": step})
     card.update(
         steps=step,
+        stopped=stopped,
         wall_s=round(wall_s, 1),
         anchors={"gamma": model.nmg.anchors.gamma.tolist(), "beta": model.nmg.anchors.beta.tolist()},
     )
+    if validator is not None:
+        card["validate"] = {
+            **asdict(validation),
+            "views": len(validator.views),
+            "validations": len(curves.read_rows(curve_path)) if curve_path.exists() else 0,
+            "seconds": round(state.seconds, 1),
+            "best": _best_payload(state, validation.select) if state.best_step >= 0 else None,
+        }
     atomic_write_json(out / "train.json", card)
     return final
+
+
+def _best_payload(state: ValidationState, select: str) -> dict[str, Any]:
+    return {"step": state.best_step, "select": select, "value": state.best_value}
+
+
+def _restore_best(
+    path: Path,
+    model_config: ModelConfig,
+    weights: dict[str, torch.Tensor],
+    state: ValidationState,
+    select: str,
+) -> Path:
+    """Write ``best.pt`` again from the best weights a checkpoint kept (a killed run may have
+    written a later one), leaving torch's random state as it was."""
+    with torch.random.fork_rng(devices=[]):
+        model = HGGD(model_config)
+    model.load_state_dict(weights)
+    return save_checkpoint(path, model.eval(), _best_payload(state, select))

@@ -14,11 +14,15 @@ A training file::
     lr = 1e-3
     init_from = "runs/hggd-1/model.pt"
 
-Every field has its default in :class:`TrainFile`, :class:`ModelConfig` or
-:class:`TrainConfig`, and nowhere else. Relative paths (``data``, ``out``,
-``train.init_from``, ``train.ghm_from``) are taken from the project root
-(:data:`hggd_sim.paths.DATA_ROOT`), as a policy's ``checkpoint`` is, so a training file's
-``out`` and the policy that loads ``<out>/model.pt`` name the same file.
+    [validate]                     # fields of ValidateConfig: validation during training
+    data = ["data/val"]
+    every = 100
+
+Every field has its default in :class:`TrainFile`, :class:`ModelConfig`,
+:class:`TrainConfig` or :class:`ValidateConfig`, and nowhere else. Relative paths (``data``,
+``out``, ``train.init_from``, ``train.ghm_from``, ``validate.data``) are taken from the
+project root (:data:`hggd_sim.paths.DATA_ROOT`), as a policy's ``checkpoint`` is, so a
+training file's ``out`` and the policy that loads ``<out>/model.pt`` name the same file.
 
 ``--set KEY=VALUE`` overrides one field by its dotted name (``train.lr=1e-3``,
 ``model.fusion=false``, ``data=["data/a", "data/b"]``). The value is a TOML literal; text
@@ -32,7 +36,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from hggd_sim.config import from_table, read_toml, spec_path
 from hggd_sim.detectors.hggd.model_config import ModelConfig
@@ -72,6 +76,10 @@ class TrainConfig:
             between them is the NMG module's alone.
         init_from: a checkpoint whose weights and anchors the model starts from (all of it
             trains, with a new optimiser and learning-rate schedule).
+        max_train_views: train on this many of the train views (0: all of them), a subset
+            fixed by ``seed``: the first ``max_train_views`` of one seeded permutation
+            (:func:`~hggd_sim.detectors.hggd.data.nested_subset`), so with the same seed a
+            smaller subset lies inside a larger one (a data-scaling study).
     """
 
     epochs: int = 3
@@ -90,6 +98,7 @@ class TrainConfig:
     max_steps: int = 0
     ghm_from: str = ""
     init_from: str = ""
+    max_train_views: int = 0
 
     def validate(self) -> None:
         from hggd_sim.detectors.hggd.compute import PRECISIONS, check_choice
@@ -110,6 +119,56 @@ class TrainConfig:
             raise ConfigError("", "max_steps", f"must be >= 0 (0: the epochs decide), got {self.max_steps}")
         if self.ghm_from and self.init_from:
             raise ConfigError("", "ghm_from/init_from", "give one of them, not both")
+        if self.max_train_views < 0:
+            problem = f"must be >= 0 (0: every train view), got {self.max_train_views}"
+            raise ConfigError("", "max_train_views", problem)
+
+
+#: What ``[validate] select`` may name: the validation losses' total (lower is better), or an
+#: offline metric or the mean of the three (higher is better).
+Select = Literal["loss", "cr", "cfr", "as", "mean"]
+SELECT_METRICS: tuple[str, ...] = get_args(Select)
+
+
+@dataclass(frozen=True)
+class ValidateConfig:
+    """Validation during training (:mod:`~hggd_sim.detectors.hggd.validation`).
+
+    Attributes:
+        data: dataset folders (``hggd-sim dataset --out``) whose ``split`` views are validated on.
+        split: the scene split read from those folders.
+        every: training steps between validations (0: no validation). The last step is
+            validated too.
+        max_views: validate on at most this many views (0: all), spread evenly over the
+            split's views in their order, the same views at every validation.
+        select: what picks ``best.pt``: ``"loss"`` (the validation total loss, lower is
+            better), ``"cr"``, ``"cfr"``, ``"as"`` or ``"mean"`` (the mean of the three).
+        patience: stop after this many validations in a row without a new best (0: never
+            stop early).
+        policy: the policy whose detector settings and pipeline give CR, CFR and AS (an
+            HGGD policy; its ``checkpoint`` is not read, the weights are those in training).
+    """
+
+    data: tuple[str, ...] = ()
+    split: Literal["train", "val", "test"] = "val"
+    every: int = 0
+    max_views: int = 0
+    select: Select = "mean"
+    patience: int = 0
+    policy: str = "hggd"
+
+    def validate(self) -> None:
+        for name in ("every", "max_views", "patience"):
+            if getattr(self, name) < 0:
+                raise ConfigError("", name, f"must be >= 0, got {getattr(self, name)}")
+        if self.select not in SELECT_METRICS:
+            raise ConfigError("", "select", f"'{self.select}' is not one of {', '.join(SELECT_METRICS)}")
+        if self.every and not self.data:
+            raise ConfigError("", "data", "must name at least one dataset folder to validate on")
+
+    @property
+    def enabled(self) -> bool:
+        return self.every > 0
 
 
 @dataclass(frozen=True)
@@ -123,6 +182,8 @@ class TrainFile:
         device: ``"cpu"`` or ``"cuda"``.
         model: the network (its ablation switches among its fields).
         train: the optimisation, ``init_from`` and ``ghm_from`` among its fields.
+        validate: validation during training, the learning curve and early stopping (the
+            ``[validate]`` table; a field, so the file-level check is :meth:`check`).
     """
 
     description: str = ""
@@ -131,10 +192,12 @@ class TrainFile:
     device: Literal["cpu", "cuda"] = "cpu"
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    validate: ValidateConfig = field(default_factory=ValidateConfig)
 
-    def validate(self) -> None:
+    def check(self, source: str) -> None:
+        """Raise ConfigError of ``source`` for what no single field can check."""
         if not self.data:
-            raise ConfigError("", "data", "must name at least one dataset folder")
+            raise ConfigError(source, "data", "must name at least one dataset folder")
 
 
 @dataclass(frozen=True)
@@ -142,8 +205,9 @@ class TrainRun:
     """A loaded training file, its paths resolved.
 
     Attributes:
-        spec: the file's fields after the overrides; ``data``, ``out``, ``train.init_from``
-            and ``train.ghm_from`` are absolute (``out`` stays "" when the file has none).
+        spec: the file's fields after the overrides; ``data``, ``out``, ``train.init_from``,
+            ``train.ghm_from`` and ``validate.data`` are absolute (``out`` stays "" when the
+            file has none).
         source: the TOML file it was loaded from.
         overrides: the ``KEY=VALUE`` overrides applied, in order.
     """
@@ -173,6 +237,7 @@ def _resolved(spec: TrainFile) -> TrainFile:
     return replace(
         spec,
         data=tuple(project_path(d) for d in spec.data),
+        validate=replace(spec.validate, data=tuple(project_path(d) for d in spec.validate.data)),
         out=project_path(spec.out) if spec.out else "",
         train=replace(
             t,
@@ -218,9 +283,11 @@ def load_train_run(name_or_path: str | Path, overrides: Sequence[str] = ()) -> T
     path = spec_path(name_or_path, TRAIN_DIR, "training config")
     table = read_toml(path)
     spec = from_table(TrainFile, table, str(path))
+    spec.check(str(path))
     for text in overrides:
         table = apply_override(table, text)
         spec = from_table(TrainFile, table, f"{path} --set {text}")
+        spec.check(f"{path} --set {text}")
     return TrainRun(_resolved(spec), str(path), tuple(overrides))
 
 
@@ -235,10 +302,13 @@ def run_training(run: TrainRun, out: Path | None = None, resume: bool = False, p
         if not spec.out:
             raise ConfigError(run.source, "out", "no run folder: give `out` in the file or --out")
         out = Path(spec.out)
-    for i, folder in enumerate(spec.data):
+    folders = [(f"data[{i}]", d) for i, d in enumerate(spec.data)]
+    if spec.validate.enabled:
+        folders += [(f"validate.data[{i}]", d) for i, d in enumerate(spec.validate.data)]
+    for name, folder in folders:
         if not Path(folder).is_dir():
             problem = f"{folder} is not a folder (hggd-sim dataset makes one)"
-            raise ConfigError(run.source, f"data[{i}]", problem)
+            raise ConfigError(run.source, name, problem)
     for name in ("init_from", "ghm_from"):
         checkpoint = getattr(spec.train, name)
         if checkpoint and not Path(checkpoint).is_file():
@@ -258,4 +328,5 @@ def run_training(run: TrainRun, out: Path | None = None, resume: bool = False, p
         resume=resume,
         progress=progress,
         recipe=recipe,
+        validation=spec.validate,
     )
