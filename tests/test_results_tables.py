@@ -10,7 +10,7 @@ from hggd_sim.study.report import load_runs, render_tables
 from hggd_sim.study.tables import REPO_ROOT
 
 #: Result folders under experiments/results/ whose tables are committed as docs/results/<name>.md.
-TABLES = ("compare", "heldout", "heldout-seed1")
+TABLES = ("benchmark", "compare", "heldout", "heldout-seed1")
 
 
 @pytest.mark.parametrize("name", TABLES)
