@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from hggd_sim.grasp.gripper import GripperBoxes, GripperModel
 from hggd_sim.grasp.hulls import HullSet, boxes_hit_hull
@@ -217,9 +218,35 @@ def gripper_hull_collisions(
         reach_z = np.einsum("nbi,ni->nb", half, np.abs(R[:, 2, :]))
         table = center_w[..., 2] - reach_z <= table_top_z
     if n and len(hull_set):
-        gap = np.linalg.norm(center_w[:, :, None, :] - hull_set.center, axis=-1)
-        broad = gap <= np.linalg.norm(half, axis=-1)[..., None] + hull_set.radius
-        for k in np.flatnonzero(broad.any(axis=(0, 1))):
-            g, b = np.nonzero(broad[:, :, k])
-            hits[g, b, k] = boxes_hit_hull(R[g], center_w[g, b], half[g, b], hull_set.hulls[k])
+        for k, (g, b) in enumerate(_sphere_pairs(center_w, np.linalg.norm(half, axis=-1), hull_set)):
+            if len(g):
+                hits[g, b, k] = boxes_hit_hull(R[g], center_w[g, b], half[g, b], hull_set.hulls[k])
     return HullCollision(hits.any(axis=1), hits.any(axis=2) | table, table.any(axis=1))
+
+
+def _sphere_pairs(
+    center_w: np.ndarray, radius: np.ndarray, hull_set: HullSet
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per hull, the (grasp, box) index pairs whose bounding spheres meet the hull's.
+
+    A KD-tree over the box centres gathers candidates within a slightly enlarged radius;
+    the test ``|c_box - c_hull| <= r_box + r_hull`` then decides each candidate, so the
+    pairs are those of the dense (N, B, H) test, in the same row-major order.
+
+    Args:
+        center_w: (N, B, 3) box centres, world, metres.
+        radius: (N, B) box bounding radii (half diagonals), metres.
+        hull_set: the hulls, with their bounding spheres.
+    """
+    n_boxes = center_w.shape[1]
+    flat_center = center_w.reshape(-1, 3)
+    flat_radius = radius.reshape(-1)
+    reach = (hull_set.radius + flat_radius.max()) * (1.0 + 1e-9) + 1e-12
+    near = cKDTree(flat_center).query_ball_point(hull_set.center, reach)
+    pairs = []
+    for k, candidates in enumerate(near):
+        idx = np.sort(np.asarray(candidates, dtype=np.int64))
+        gap = np.linalg.norm(flat_center[idx] - hull_set.center[k], axis=-1)
+        idx = idx[gap <= flat_radius[idx] + hull_set.radius[k]]
+        pairs.append((idx // n_boxes, idx % n_boxes))
+    return pairs

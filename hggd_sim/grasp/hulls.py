@@ -33,6 +33,7 @@ from scipy.spatial import ConvexHull, QhullError
 from hggd_sim.errors import MeshError
 
 _WORK = 2_000_000  # array elements per vectorised batch, to bound memory
+_FIRST_AXES_STRIDE = 4  # _not_separated tries every 4th axis first
 _INNER_VERTICES = 64  # hulls with more vertices get an inscribed hull of this many
 _SIGNS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
 #: The 12 edges of a box, as index pairs into the corner order of ``_SIGNS``.
@@ -193,10 +194,23 @@ def _boxes_hit_hull(R, cw, h, hull: ConvexHullData) -> np.ndarray:
 
 
 def _not_separated(R, cw, h, axes, lo, hi) -> np.ndarray:
-    """(P,) bool, no axis of ``axes`` (K, 3) separates box p from the extents [lo, hi] (K,)."""
-    proj_c = cw @ axes.T
-    r = np.einsum("pki,pi->pk", np.abs(_in_box_frames(axes, R)), h)
-    return ~np.any((proj_c - r > hi) | (proj_c + r < lo), axis=1)
+    """(P,) bool, no axis of ``axes`` (K, 3) separates box p from the extents [lo, hi] (K,).
+
+    Every ``_FIRST_AXES_STRIDE``-th axis is tried on all boxes first (an even spread, which
+    separates most), the others on the boxes left.
+    """
+    live = np.ones(len(R), dtype=bool)
+    first = np.zeros(len(axes), dtype=bool)
+    first[::_FIRST_AXES_STRIDE] = True
+    for pick in (first, ~first):
+        idx = np.flatnonzero(live)
+        if not len(idx) or not pick.any():
+            continue
+        ax = axes[pick]
+        proj_c = cw[idx] @ ax.T
+        r = np.einsum("pki,pi->pk", np.abs(_in_box_frames(ax, R[idx])), h[idx])
+        live[idx] = ~np.any((proj_c - r > hi[pick]) | (proj_c + r < lo[pick]), axis=1)
+    return live
 
 
 def _edges_meet(v_box, h, corners_w, hull: ConvexHullData) -> np.ndarray:
