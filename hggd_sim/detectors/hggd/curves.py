@@ -47,6 +47,11 @@ COLUMNS = (
 )
 
 
+def metrics_mean(cr: float, cfr: float, as_: float) -> float:
+    """The ``mean`` a validation is selected on: the mean of CR, CFR and AS."""
+    return (cr + cfr + as_) / 3.0
+
+
 @dataclass(frozen=True)
 class CurveRow:
     """One validation of a run.
@@ -76,7 +81,7 @@ class CurveRow:
     @property
     def mean(self) -> float:
         """The mean of CR, CFR and AS."""
-        return (self.cr + self.cfr + self.as_) / 3.0
+        return metrics_mean(self.cr, self.cfr, self.as_)
 
     @property
     def val_loss(self) -> float:

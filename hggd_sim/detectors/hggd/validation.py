@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hggd_sim.detectors.hggd.curves import metrics_mean
 from hggd_sim.detectors.hggd.data import load_view
 from hggd_sim.detectors.hggd.model import HGGD, flush_denormals
 from hggd_sim.detectors.hggd.train_config import TrainConfig, ValidateConfig
@@ -126,7 +127,7 @@ class ValidationResult:
         if select == "loss":
             return self.losses["total"]
         if select == "mean":
-            return (self.cr + self.cfr + self.as_) / 3.0
+            return metrics_mean(self.cr, self.cfr, self.as_)
         return {"cr": self.cr, "cfr": self.cfr, "as": self.as_}[select]
 
 
