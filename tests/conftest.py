@@ -25,9 +25,25 @@ max_attempts = 4
 """
 
 
+def fresh_cache(tmp_path_factory, name: str = "cache") -> str:
+    """A new cache root for one test or module, for ``HGGD_SIM_CACHE``.
+
+    Its ``object_grasps/`` is one folder shared by the whole session (and its xdist workers):
+    an entry is named by the object's content hash and every sampling parameter and written
+    atomically, so a hit holds what a fresh sampling would store, and each object is sampled
+    once per session instead of once per test. Every other cache folder is the test's own.
+    """
+    base = tmp_path_factory.getbasetemp()
+    shared = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "shared-object-grasps"
+    shared.mkdir(exist_ok=True)
+    root = tmp_path_factory.mktemp(name)
+    (root / "object_grasps").symlink_to(shared, target_is_directory=True)
+    return str(root)
+
+
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("HGGD_SIM_CACHE", str(tmp_path_factory.mktemp("cache")))
+    monkeypatch.setenv("HGGD_SIM_CACHE", fresh_cache(tmp_path_factory))
 
 
 @pytest.fixture

@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import trimesh
+from conftest import fresh_cache
 
 from hggd_sim.detectors.antipodal import AntipodalDetector, AntipodalSettings
 from hggd_sim.detectors.base import DetectorError, run_detect
@@ -33,7 +34,7 @@ def box_scene(tmp_path_factory):
     meshes = tmp_path_factory.mktemp("meshes")
     trimesh.creation.box(EXTENTS).export(meshes / "box.stl")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("HGGD_SIM_CACHE", str(tmp_path_factory.mktemp("cache")))
+        mp.setenv("HGGD_SIM_CACHE", fresh_cache(tmp_path_factory, "cache"))
         task = load_task("packed").with_objects(f"mesh-dir:{meshes}")
         scene = build_scene(replace(task.scene, num_objects=(1, 1)), seed=0)
         with Observer(scene) as observer:

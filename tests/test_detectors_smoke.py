@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import trimesh
+from conftest import fresh_cache
 from scipy.spatial import cKDTree
 
 from hggd_sim.detectors.base import bind_if_privileged, observation_for, run_detect
@@ -28,7 +29,7 @@ from hggd_sim.transforms import invert
 def pile(tmp_path_factory):
     """A procedural pile (seed 1: capsules, spheres, a blob and a cylinder) and its view."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("HGGD_SIM_CACHE", str(tmp_path_factory.mktemp("cache")))
+        mp.setenv("HGGD_SIM_CACHE", fresh_cache(tmp_path_factory, "cache"))
         task = load_task("pile").with_objects("procedural")
         scene = build_scene(task.scene, seed=1)
         with Observer(scene) as observer:

@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import fresh_cache
 
 torch = pytest.importorskip("torch")
 
@@ -38,7 +39,7 @@ def data_dir(tmp_path_factory):
     """A one-scene, one-view dataset (seed 3: its view holds 21 labels)."""
     out = tmp_path_factory.mktemp("hggd-data")
     with pytest.MonkeyPatch.context() as mp:  # the autouse cache fixture is per test
-        mp.setenv("HGGD_SIM_CACHE", str(tmp_path_factory.mktemp("hggd-cache")))
+        mp.setenv("HGGD_SIM_CACHE", fresh_cache(tmp_path_factory, "hggd-cache"))
         spec = ds.DatasetSpec(objects="procedural", scenes=1, views=1, seed=3, labels=FAST)
         ds.generate_dataset(spec, out, progress=False)
     return out

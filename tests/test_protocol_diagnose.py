@@ -103,6 +103,6 @@ def test_episodes_may_be_any_iterable(small_run):
         by_object.setdefault(r.object_name, set()).add(r.episode)
     name, episodes = max(by_object.items(), key=lambda item: len(item[1]))
     assert len(episodes) >= 2  # the run attempts some object in two episodes
-    chosen = sorted(episodes)[:2]
+    chosen = sorted(episodes)[1:2]  # one of them: the other is filtered out
     found = diagnose(small_run, name, episodes=(e for e in chosen))  # a generator, read once
-    assert sorted({d.episode for d in found}) == chosen
+    assert found and sorted({d.episode for d in found}) == chosen

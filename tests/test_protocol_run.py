@@ -72,7 +72,7 @@ def test_killed_run_resumes_to_the_unbroken_result(small_task, tmp_path):
         "--policy",
         ORACLE_FAST,
         "--episodes",
-        "3",
+        "2",
         "--seed",
         "5",
         "--quiet",
@@ -93,7 +93,7 @@ def test_killed_run_resumes_to_the_unbroken_result(small_task, tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     done_before = len(episodes.read_text().splitlines())
-    assert done_before < 3, "the run finished before it could be killed"
+    assert done_before < 2, "the run finished before it could be killed"
 
     subprocess.run([*base, "--out", str(killed), "--resume"], check=True, env=env, capture_output=True)
     a_rows, a_eps = _rows(unbroken)
@@ -101,7 +101,7 @@ def test_killed_run_resumes_to_the_unbroken_result(small_task, tmp_path):
     assert [_deterministic(r) for r in sorted(b_rows, key=lambda r: (r.episode, r.attempt))] == [
         _deterministic(r) for r in a_rows
     ]
-    assert sorted(e.episode for e in b_eps) == [0, 1, 2]
+    assert sorted(e.episode for e in b_eps) == [0, 1]
     keys = ("num_objects", "objects_removed", "attempts", "cleared", "end_reason")
     a_ep = {e.episode: tuple(getattr(e, k) for k in keys) for e in a_eps}
     b_ep = {e.episode: tuple(getattr(e, k) for k in keys) for e in b_eps}

@@ -1,5 +1,6 @@
-"""The Ray backend: a local Ray run of the tiny experiment equals the process-pool runs row for row,
-and resumes like them. Skipped where Ray is not installed (CI installs it)."""
+"""The Ray backend: a local Ray run of the tiny experiment equals the one-worker run row for row
+(test_study_cells.py shows two workers equal one on the same spec), and resumes like it.
+Skipped where Ray is not installed (CI installs it)."""
 
 from __future__ import annotations
 
@@ -55,24 +56,17 @@ def _rows(out):
     return a, e
 
 
-def _sorted(rows):
-    """Rows in (episode, attempt) order, as a multi-worker pool may write them in any order."""
-    return sorted(rows[0]), sorted(rows[1])
-
-
 def test_ray_equals_process_pool(tmp_path, local_ray, tiny_experiment):
     spec = load_experiment(tiny_experiment(TINY_EXPERIMENT))
     one = run_experiment(spec, tmp_path / "w1", workers=1, progress=False)
-    two = run_experiment(spec, tmp_path / "w2", workers=2, progress=False)
     on_ray = run_experiment(spec, tmp_path / "ray", progress=False, ray_address="local")
     assert local_ray.is_initialized()  # the caller's connection is reused and left open
-    w1, w2, wr = (_rows(tmp_path / d / "tiny-oracle-fast") for d in ("w1", "w2", "ray"))
+    w1, wr = (_rows(tmp_path / d / "tiny-oracle-fast") for d in ("w1", "ray"))
     assert len(w1[0]) >= 2 and [e[0] for e in w1[1]] == [0, 1]
     assert wr == w1  # row for row, in the same (episode) order
-    assert _sorted(wr) == _sorted(w2)
-    s1, s2, sr = (r[0].summary.to_dict() for r in (one, two, on_ray))
+    s1, sr = (r[0].summary.to_dict() for r in (one, on_ray))
     for key in ("episodes", "attempts", "successes", "outcomes", "objects_removed"):
-        assert sr[key] == s1[key] == s2[key], key
+        assert sr[key] == s1[key], key
 
     # a killed run lost its last episode row: resuming on Ray reruns that episode only
     out = tmp_path / "ray" / "tiny-oracle-fast"
