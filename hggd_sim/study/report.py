@@ -128,6 +128,15 @@ def write_report(root: Path, out: Path | None = None) -> Path:
     return path
 
 
+#: What a privileged policy's figures mean, under every results table.
+PRIVILEGED_NOTE = (
+    "Privileged policies see the true scene: a reference for the executor with perfect perception, "
+    "not a baseline. They propose only the grasps they hold for each object (the oracle: those "
+    "sampled on its mesh); where none of them passes the pipeline they propose none, which ends "
+    "the episode (`no_grasp`), so their completion rate is no upper bound."
+)
+
+
 def render_tables(runs: list[RunResult], root: Path) -> str:
     """The markdown results tables alone (what ``hggd-sim report DIR --markdown`` writes)."""
     source = display_path(root)
@@ -138,7 +147,7 @@ def render_tables(runs: list[RunResult], root: Path) -> str:
         "do not edit by hand (tests/test_results_tables.py compares the committed tables with the runs).",
         "",
         *method_note(BootstrapSettings()),
-        "Privileged policies see the true scene and are upper bounds, not baselines.",
+        PRIVILEGED_NOTE,
         "",
         *task_tables(runs),
         "Run directories: " + ", ".join(f"`{r.path.relative_to(root).as_posix()}`" for r in runs),
@@ -170,7 +179,7 @@ def render_markdown(
         "times are medians over attempt rows in seconds.",
         "",
         *method_note(BootstrapSettings()),
-        "Privileged policies see the true scene and are upper bounds, not baselines.",
+        PRIVILEGED_NOTE,
         "",
     ]
     lines += task_tables(runs)
